@@ -1,0 +1,84 @@
+"""The front door: validate, dispatch by name, time, and build the Result."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .problem import STATE_SIZE, Problem
+from .result import Result, Status
+from .solvers import available_solvers, get_solver
+
+__all__ = ["solve", "available_solvers", "FEASIBILITY_RTOL"]
+
+# A Result only counts as a success if its speed violation, recomputed from the Problem, is
+# within this fraction of S_max: one acceptance rule for every solver.
+FEASIBILITY_RTOL = 1e-6
+
+
+def _resolve_options(solver, options: dict) -> tuple[np.ndarray | None, dict]:
+    options = dict(options)
+    x0 = options.pop("x0", None)
+    unknown = sorted(set(options) - set(solver.defaults))
+    if unknown:
+        valid = ", ".join(["x0", *sorted(solver.defaults)])
+        raise ValueError(f"solver {solver.name!r} has no option {', '.join(map(repr, unknown))}; valid: {valid}")
+    merged = {**solver.defaults, **options}
+    max_it = merged.get("max_iterations")
+    if max_it is not None and (not isinstance(max_it, (int, np.integer)) or isinstance(max_it, bool) or max_it < 1):
+        raise ValueError(f"max_iterations must be a positive integer, got {max_it!r}")
+    if x0 is not None:
+        x0 = np.array(x0, dtype=float)
+        if x0.shape != (STATE_SIZE,) or not np.all(np.isfinite(x0)):
+            raise ValueError(f"x0 must be 4 finite numbers [r_x, r_y, v_x, v_y], got {x0!r}")
+    return x0, merged
+
+
+def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
+    """Solve ``problem`` with the solver registered as ``solver``.
+
+    Options are the solver's own (see its ``defaults``) plus ``x0`` (default ``problem.x0``).
+    An unknown solver or option, or a Problem the solver cannot honour, raises ``ValueError``
+    before solving; a numerical failure returns a Result with ``success == False``.
+    """
+    if not isinstance(problem, Problem):
+        raise ValueError(f"solve() needs a constrained_tma.Problem, got {type(problem).__name__}")
+    impl = get_solver(solver)
+    x0, merged = _resolve_options(impl, options)
+    impl.check(problem, merged)
+    start = problem.x0 if x0 is None else x0
+    tic = time.perf_counter()
+    try:
+        outcome = impl.run(problem, np.array(start, dtype=float), merged)
+    except Exception as exc:  # a numerical failure must not take a sweep down
+        elapsed = time.perf_counter() - tic
+        return _result(problem, solver, np.array(start, dtype=float), Status.SOLVER_ERROR, 0, 0, elapsed,
+                       {"detail": f"{type(exc).__name__}: {exc}"})
+    elapsed = time.perf_counter() - tic
+    return _result(problem, solver, outcome.x, outcome.status, outcome.iterations, outcome.evaluations,
+                   elapsed, outcome.extras)
+
+
+def feasibility_tolerance(problem: Problem) -> float:
+    """Largest speed violation (L/s) a successful Result may have: ``FEASIBILITY_RTOL * S_max``."""
+    if problem.speed_bounds is None:
+        return float("inf")
+    return FEASIBILITY_RTOL * max(problem.speed_bounds[1], 1e-12)
+
+
+def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras) -> Result:
+    x = np.array(x, dtype=float)
+    if np.all(np.isfinite(x)):
+        cost, violation = problem.cost(x), problem.speed_violation(x)
+    else:
+        cost, violation = float("nan"), float("nan")
+        if status.success:
+            status = Status.NUMERICAL_ERROR
+    if not np.isfinite(cost) and status.success:
+        status = Status.NUMERICAL_ERROR
+    if status.success and violation > feasibility_tolerance(problem):
+        status = Status.INFEASIBLE
+    x.setflags(write=False)
+    return Result(x=x, status=status, iterations=int(iterations), evaluations=int(evaluations),
+                  cost=cost, max_violation=violation, solve_time=elapsed, solver=solver, extras=dict(extras))

@@ -1,0 +1,41 @@
+"""What a solver implements; the front door (:func:`constrained_tma.solve`) does the rest."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from constrained_tma.problem import Problem
+from constrained_tma.result import Status
+
+
+@dataclass
+class Outcome:
+    """What a solver returns to the front door, which turns it into a :class:`Result`."""
+
+    x: np.ndarray
+    status: Status
+    iterations: int
+    evaluations: int
+    extras: dict = field(default_factory=dict)
+
+
+class Solver:
+    """Base class of a solver family member.
+
+    Subclasses set ``name`` and ``defaults`` (every option with its default, including
+    ``max_iterations``) and implement :meth:`run`. :meth:`check` refuses a Problem the solver
+    cannot honour with a ``ValueError`` before any work is done. The front door validates
+    option names, resolves ``x0``, times the run and turns exceptions into failed Results.
+    """
+
+    name: ClassVar[str]
+    defaults: ClassVar[dict[str, Any]] = {"max_iterations": 50}
+
+    def check(self, problem: Problem, options: dict[str, Any]) -> None:
+        """Raise ``ValueError`` if this solver cannot honour ``problem`` with ``options``."""
+
+    def run(self, problem: Problem, x0: np.ndarray, options: dict[str, Any]) -> Outcome:
+        raise NotImplementedError

@@ -1,0 +1,92 @@
+"""The front door: dispatch by name, option validation, Result contract, failure containment."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import constrained_tma as ctma
+from catalogue import straight_scenario
+from constrained_tma import solvers
+
+
+@pytest.fixture
+def problem():
+    return straight_scenario("paper-fig3").realize().problem
+
+
+def test_registry_lists_the_design_names_without_importing_them():
+    assert solvers.names() == ["gauss-newton", "ipopt", "sqp-box", "sqp-soc", "scipy-lsq", "scipy-slsqp"]
+    assert "gauss-newton" in ctma.available_solvers()
+
+
+def test_unknown_solver_names_the_available_ones(problem):
+    with pytest.raises(ValueError, match="unknown solver 'newton'.*gauss-newton"):
+        ctma.solve(problem, "newton")
+
+
+def test_unknown_option_names_the_valid_ones(problem):
+    with pytest.raises(ValueError, match="no option 'tolerance'.*max_iterations"):
+        ctma.solve(problem, "gauss-newton", tolerance=1e-3)
+    with pytest.raises(ValueError, match="max_iterations"):
+        ctma.solve(problem, "gauss-newton", max_iterations=0)
+    with pytest.raises(ValueError, match="x0"):
+        ctma.solve(problem, "gauss-newton", x0=[1.0, 2.0])
+
+
+def test_missing_dependency_raises_import_error_with_hint(monkeypatch):
+    monkeypatch.setitem(solvers.REGISTRY, "phantom", ("gauss_newton", "GaussNewton", ("no_such_pkg_xyz",), "no-such-pkg"))
+    solvers.get_solver.cache_clear()
+    assert "phantom" not in ctma.available_solvers()
+    with pytest.raises(ImportError, match="requires that the optional package `no_such_pkg_xyz`.*pip install no-such-pkg"):
+        solvers.get_solver("phantom")
+    solvers.get_solver.cache_clear()
+
+
+def test_result_is_frozen_with_recomputed_cost_and_derived_success(problem):
+    res = ctma.solve(problem, "gauss-newton")
+    assert res.success and res.status is ctma.Status.SUCCESS and res.message == "Converged."
+    assert res.cost == problem.cost(res.x) and res.max_violation == 0.0
+    assert res.solver == "gauss-newton" and res.solve_time > 0.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        res.cost = 0.0
+    assert not res.x.flags.writeable
+
+
+def test_one_iteration_is_not_a_success(problem):
+    res = ctma.solve(problem, "gauss-newton", max_iterations=1)
+    assert not res.success and res.status is ctma.Status.MAX_ITERATIONS and res.iterations == 1
+
+
+def test_x0_option_overrides_the_fix(problem):
+    start = problem.x0 + np.array([1.0, -1.0, 0.001, 0.0])
+    res = ctma.solve(problem, "gauss-newton", x0=start, max_iterations=1)
+    assert not np.allclose(res.x, ctma.solve(problem, "gauss-newton", max_iterations=1).x)
+
+
+def test_numerical_failure_returns_a_failed_result(problem):
+    on_sensor = np.concatenate([problem.sensors[0, 0], [0.0, 0.0]])     # zero range: rho undefined
+    res = ctma.solve(problem, "gauss-newton", x0=on_sensor)
+    assert not res.success and res.status is ctma.Status.NUMERICAL_ERROR
+
+
+def test_a_raising_solver_becomes_a_solver_error(problem, monkeypatch):
+    impl = solvers.get_solver("gauss-newton")
+
+    def explode(*args, **kwargs):
+        raise np.linalg.LinAlgError("boom")
+
+    monkeypatch.setattr(impl, "run", explode)
+    res = ctma.solve(problem, "gauss-newton")
+    assert res.status is ctma.Status.SOLVER_ERROR and "LinAlgError: boom" in res.message
+
+
+def test_success_beyond_the_feasibility_tolerance_is_downgraded(problem, monkeypatch):
+    impl = solvers.get_solver("gauss-newton")
+    from constrained_tma.solvers.base import Outcome
+
+    truth = straight_scenario("paper-fig3").truth()
+    monkeypatch.setattr(impl, "run", lambda p, x0, o: Outcome(truth, ctma.Status.SUCCESS, 1, 1))
+    bounded = problem.with_speed_bounds(0.0, 0.005)          # the truth's speed 0.01 violates it
+    res = ctma.solve(bounded, "gauss-newton")
+    assert res.status is ctma.Status.INFEASIBLE and res.max_violation == pytest.approx(0.005)
