@@ -6,6 +6,8 @@
 >>> ctma.errors(res.x, case.truth, case.problem)  # doctest: +SKIP
 """
 
+from . import analysis
+from .analysis import crlb, crlb_std, linearized_bias, predicted_speed_error
 from .dispatch import available_solvers, solve
 from .metrics import PARAMETERS, errors, is_mirror, polar_state
 from .problem import Problem
@@ -15,7 +17,7 @@ from .scenario import Case, Scenario, ScenarioError, builtin_scenarios, load_sce
 __version__ = "0.1.0"
 
 __all__ = [
-    "Case", "PARAMETERS", "Problem", "Result", "Scenario", "ScenarioError", "Status",
+    "Case", "PARAMETERS", "analysis", "crlb", "crlb_std", "linearized_bias", "predicted_speed_error", "Problem", "Result", "Scenario", "ScenarioError", "Status",
     "available_solvers", "builtin_scenarios", "errors", "is_mirror", "load_scenario",
     "polar_state", "solve", "__version__",
 ]

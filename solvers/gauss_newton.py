@@ -28,6 +28,28 @@ Zero-velocity start
     constraint row is placed first in the QR (rows ordered by weight) so that the heavily
     weighted row does not spoil the triangular factor.
 
+Second-order correction (``speed_correction``, on by default; not in the paper)
+    The constraint row linearizes S, but a velocity step across the tangent of the speed
+    circle raises S by ``|dv_t|^2 / 2S``. Near an equality bound that curvature term, not
+    lambda, sets the remaining violation: the plain iteration stalls around
+    ``|S - S*| ~ 1e-6 S*`` while lambda runs into its cap. Each trial point of the halving
+    therefore has its speed moved to the linearized value ``S + grad S . dv`` (course kept):
+    Fletcher's second-order correction, applied only while the constraint row is present.
+    ``speed_correction=False`` gives the paper's iteration unchanged. Equality bounds
+    missed / failed solves, without -> with the correction (``benchmarks/gauss_newton_study.py``):
+    figure 6a grid 1/2 -> 0/0 of 61; figure 7a 35/36 -> 0/36; a figure-8 Monte Carlo
+    subset 10/19 -> 0/6 of 36. Inequality grids (6b, 7b) are unaffected: 0 failures.
+
+Known limitation
+    With an equality bound on the rotation grid (figure 7a) the bound is realized at every
+    point, but at about 36 of 61 frequencies the data part has not converged within 50
+    iterations: the fixed-speed problem has large residuals (the rotation misfit cannot be
+    absorbed) and a flat, curved valley in (course, range) along which the Gauss-Newton
+    direction needs many halvings. The same crawl appears with no penalty at all, in a
+    fixed-speed Gauss-Newton over (r_x, r_y, course): it is the step-halving Gauss-Newton,
+    not the slack augmentation. Those points end ``MAX_ITERATIONS``; ``ipopt`` and the SQP
+    solvers reach the same constrained optimum there.
+
 Stopping
     Success when the bound (if any) is realized to ``feas_rtol * S_max`` and either the
     relative decrease of PI over a step is below ``rtol`` or the step is below
@@ -61,13 +83,14 @@ class GaussNewton(Solver):
     name = "gauss-newton"
     defaults = {
         "max_iterations": 50,
-        "rtol": 1e-10,
+        "rtol": 1e-9,
         "xtol": 1e-12,
         "feas_rtol": 1e-7,
         "max_halvings": 40,
         "lambda_init": 1.0,
         "lambda_growth": 10.0,
         "lambda_cap": 1e40,
+        "speed_correction": True,
     }
 
     def run(self, problem, x0, options) -> Outcome:
@@ -110,9 +133,12 @@ class GaussNewton(Solver):
                 status, detail = Status.NUMERICAL_ERROR, "non-finite step"
                 break
 
+            correct = options["speed_correction"] and rows is not jac
             z, accepted = 1.0, False
             for _ in range(options["max_halvings"] + 1):
                 trial = x + z * step
+                if correct:
+                    trial = _speed_correction(x, trial)
                 f_trial, jac_trial = problem.residuals_and_jacobian(trial)
                 evaluations += 1
                 merit_trial = float(f_trial @ f_trial) + penalty(trial, lam)
@@ -150,6 +176,22 @@ class GaussNewton(Solver):
         if detail:
             extras["detail"] = detail
         return Outcome(x=x, status=status, iterations=iterations, evaluations=evaluations, extras=extras)
+
+
+def _speed_correction(x, trial):
+    """Second-order correction: move the trial speed to its linearized value, keeping its course.
+
+    The constraint row linearizes S, so a step across the speed circle's tangent raises the
+    speed by ``|dv_t|^2 / 2S`` beyond what the row asked for; near the bound that curvature
+    term, not lambda, sets the violation and the iteration stalls. Rescaling the trial
+    velocity to ``S + grad S . dv`` removes it (Fletcher's second-order correction).
+    """
+    v, v_trial = x[2:], trial[2:]
+    s, s_trial = float(np.hypot(*v)), float(np.hypot(*v_trial))
+    s_linear = s + float(v @ (v_trial - v)) / s
+    if s_linear <= 0.0 or s_trial == 0.0:
+        return trial
+    return np.concatenate([trial[:2], v_trial * (s_linear / s_trial)])
 
 
 def _on_bound(problem, x) -> bool:

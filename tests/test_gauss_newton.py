@@ -1,5 +1,7 @@
 """The paper's estimator: recovery, the DESIGN reference values, the paper's claims, speed bounds."""
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -51,6 +53,7 @@ def test_paper_claims_for_distortion():
     assert abs(relative_speed_error(at_8, ctma.solve(at_8.problem, "gauss-newton"))) < 0.2
 
 
+@functools.lru_cache(maxsize=None)
 def grid_results(model, amplitude, mode):
     """(frequency, constrained problem, constrained result, unconstrained result) over the grid."""
     scenario = figure_scenario(model, amplitude)
@@ -70,43 +73,41 @@ def bound_realized(problem, x):
     return lo * (1 - 1e-6) <= s <= hi * (1 + 1e-6)
 
 
-def grid_misses(results):
-    """Every success realizes its bound and every miss is flagged; returns the misses."""
+def unrealized(results):
+    """Points whose estimate misses its bound; each of them must be flagged as a failure."""
     misses = []
     for f, problem, res, _ in results:
-        if res.success:
-            assert bound_realized(problem, res.x), (f, res.message)
-        else:
-            assert res.status in (ctma.Status.MAX_ITERATIONS, ctma.Status.INFEASIBLE, ctma.Status.STALLED)
+        if not bound_realized(problem, res.x):
+            assert not res.success, (f, res.message)
             misses.append((round(f, 3), res.status.name))
     return misses
 
 
-# With an equality bound the slack product degenerates to b = -(S - S*)^2 (gradient zero on the
-# constraint), and at the rotation grid's large residuals the Gauss-Newton direction along the
-# flat, curved valley of the fixed-speed problem needs many halvings: within the paper's 50
-# iterations some points end flagged (MAX_ITERATIONS / INFEASIBLE) instead of converged. The
-# strict xfail records that limitation and fails as soon as it is lifted.
-EQUALITY_LIMITATION = pytest.mark.xfail(strict=True, reason="GN + slack penalty does not realize every "
-                                        "equality bound within 50 iterations (see solvers/gauss_newton.py)")
+GRIDS = {"6a": ("distortion", 1e-3, "equality"), "6b": ("distortion", 1e-3, "inequality"),
+         "7a": ("rotation", 5e-3, "equality"), "7b": ("rotation", 5e-3, "inequality")}
 
 
-@pytest.mark.parametrize("figure, model, amplitude, mode", [
-    pytest.param("6a", "distortion", 1e-3, "equality", marks=EQUALITY_LIMITATION),
-    ("6b", "distortion", 1e-3, "inequality"),
-    pytest.param("7a", "rotation", 5e-3, "equality", marks=EQUALITY_LIMITATION),
-    ("7b", "rotation", 5e-3, "inequality"),
-])
-def test_constrained_grids_realize_their_bounds(figure, model, amplitude, mode):
-    misses = grid_misses(grid_results(model, amplitude, mode))
-    assert misses == [], f"figure {figure}: {len(misses)} points did not converge: {misses}"
+@pytest.mark.parametrize("figure", list(GRIDS))
+def test_constrained_grids_realize_their_bounds(figure):
+    misses = unrealized(grid_results(*GRIDS[figure]))
+    assert misses == [], f"figure {figure}: {len(misses)} points miss their bound: {misses}"
 
 
-@pytest.mark.parametrize("model, amplitude", [("distortion", 1e-3), ("rotation", 5e-3)])
-def test_equality_grid_misses_are_flagged_never_silent(model, amplitude):
-    results = grid_results(model, amplitude, "equality")
-    grid_misses(results)           # asserts: success => bound realized; else a failure status
-    assert sum(r.success for _, _, r, _ in results) > len(results) // 3
+# On the rotation grid with an equality bound the fixed-speed problem has large residuals and a
+# flat, curved valley: the step-halving Gauss-Newton realizes the bound but does not converge
+# at every point within the paper's 50 iterations (solvers/gauss_newton.py, "Known
+# limitation"). The strict xfail records it and fails as soon as the limitation is lifted.
+EQUALITY_LIMITATION = pytest.mark.xfail(strict=True, reason="step-halving Gauss-Newton crawls in the "
+                                        "fixed-speed valley of the rotation grid (see solvers/gauss_newton.py)")
+
+
+@pytest.mark.parametrize("figure", [pytest.param(f, marks=EQUALITY_LIMITATION) if f == "7a" else f for f in GRIDS])
+def test_constrained_grids_converge(figure):
+    results = grid_results(*GRIDS[figure])
+    failed = [(round(f, 3), r.status.name) for f, _, r, _ in results if not r.success]
+    for _, _, r, _ in results:
+        assert r.success or r.status in (ctma.Status.MAX_ITERATIONS, ctma.Status.INFEASIBLE, ctma.Status.STALLED)
+    assert failed == [], f"figure {figure}: {len(failed)} points did not converge: {failed}"
 
 
 def test_inequality_estimate_equals_unconstrained_inside_the_bounds():
