@@ -4,6 +4,17 @@ A scenario fixes the geometry, sampling, noise, array perturbation, speed-constr
 and a sweep. :meth:`Scenario.realize` turns one point of the sweep into a :class:`Case`: the
 measured delays from the *true* (perturbed) array, and Problems over the *assumed* straight
 array, one per mode (unconstrained and each constraint setting).
+
+The sweep grid is frequency x amplitude x noise level x run. The noise axis is optional::
+
+    [sweep]
+    delay_std_s = [1e-6, 1e-5, 5e-5]   # s; a list or one number, each >= 0 (or {start, stop, num, spacing})
+
+Without it the sweep has one noise level, ``[noise] delay_std_s``. With it, each level replaces
+``[noise] delay_std_s`` for its tasks (:meth:`Scenario.realize` ``delay_std_s=``), and the
+weighting std follows the level unless ``[noise] weight_std_s`` is set (DESIGN section 3), so
+the residuals of every level are in units of their own noise and a Cramer-Rao bound at any
+level is the Problem's ``(J^T J)^-1``.
 """
 
 from __future__ import annotations
@@ -83,6 +94,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, Any]]] = {
     "sweep": {
         "frequency": ("grid", None, None),
         "amplitude": ("grid", None, None),
+        "delay_std_s": ("grid", None, None),  # noise levels (s); default ([noise] delay_std_s,)
         "runs": ("int", 1, (lambda v: v >= 1, "must be >= 1")),
         "seed": ("int", 0, (_nonneg, "must be >= 0")),
     },
@@ -236,6 +248,9 @@ class Scenario:
         sweep["amplitude"] = sweep["amplitude"] or (p["amplitude"],)
         if any(f < 0 for f in sweep["frequency"]):
             raise ScenarioError(f"{_where(source, 'sweep', 'frequency')}: frequencies must be >= 0")
+        if sweep["delay_std_s"] is not None and any(v < 0 for v in sweep["delay_std_s"]):
+            raise ScenarioError(f"{_where(source, 'sweep', 'delay_std_s')} = {data['sweep']['delay_std_s']!r}: "
+                                "noise stds must be >= 0 (s)")
         return cls(name=name, title=data.get("title", ""), constraints=constraints, source=source, **sections)
 
     def to_dict(self) -> dict:
@@ -262,8 +277,13 @@ class Scenario:
 
     @property
     def weight_std_s(self) -> float:
-        """Weighting std: ``weight_std_s``, else ``delay_std_s``, else 5e-5 s (DESIGN section 3)."""
-        return self.noise["weight_std_s"] or self.noise["delay_std_s"] or DEFAULT_WEIGHT_STD_S
+        """Weighting std at the ``[noise] delay_std_s`` level (:meth:`weight_std_for`)."""
+        return self.weight_std_for(self.noise["delay_std_s"])
+
+    def weight_std_for(self, delay_std_s: float) -> float:
+        """Weighting std at noise level ``delay_std_s``: ``[noise] weight_std_s`` if set, else the
+        level itself, else (noise-free) 5e-5 s (DESIGN section 3)."""
+        return self.noise["weight_std_s"] or float(delay_std_s) or DEFAULT_WEIGHT_STD_S
 
     @property
     def mode_names(self) -> list[str]:
@@ -276,6 +296,11 @@ class Scenario:
     @property
     def amplitudes(self) -> tuple[float, ...]:
         return self.sweep["amplitude"]
+
+    @property
+    def delay_stds(self) -> tuple[float, ...]:
+        """The sweep's noise levels (s): ``[sweep] delay_std_s``, default ``([noise] delay_std_s,)``."""
+        return self.sweep["delay_std_s"] or (self.noise["delay_std_s"],)
 
     def truth(self) -> np.ndarray:
         """True state ``[r_x(0), r_y(0), v_x, v_y]``: range and bearing from the middle sensor at t = 0."""
@@ -312,15 +337,21 @@ class Scenario:
         return pert.displacement(times, amplitude, omega, phase, positional)
 
     # -- realization -----------------------------------------------------------------------
-    def realize(self, frequency: float | None = None, amplitude: float | None = None, seed=0) -> Case:
+    def realize(self, frequency: float | None = None, amplitude: float | None = None, seed=0,
+                delay_std_s: float | None = None) -> Case:
         """One case of the sweep: measured delays and a Problem per mode.
 
         ``seed`` (int, SeedSequence or Generator) feeds ``numpy.random.default_rng``; the
         random phase (if ``random_phase``) is drawn first, then the delay noise, so every
-        mode of a run shares one realization.
+        mode of a run shares one realization. ``delay_std_s`` (s, >= 0) overrides ``[noise]
+        delay_std_s``; the Problem's ``sigma`` is then :meth:`weight_std_for` that level. One
+        seed gives the same standard-normal draws at every level, scaled by the level.
         """
         frequency = self.perturbation["frequency"] if frequency is None else float(frequency)
         amplitude = self.perturbation["amplitude"] if amplitude is None else float(amplitude)
+        delay_std_s = self.noise["delay_std_s"] if delay_std_s is None else float(delay_std_s)
+        if not (math.isfinite(delay_std_s) and delay_std_s >= 0.0):
+            raise ValueError(f"delay_std_s must be a finite number >= 0 (s), got {delay_std_s!r}")
         rng = np.random.default_rng(seed)
         if self.perturbation["random_phase"]:
             phase = float(rng.uniform(0.0, 2.0 * np.pi))
@@ -331,8 +362,9 @@ class Scenario:
         true_sensors = array_sensors(times, o["speed"], o["heading_deg"], self.lateral(frequency, amplitude, phase))
         truth = self.truth()
         positions = truth[None, :2] + times[:, None] * truth[None, 2:]
-        tau = measured_delays(true_sensors, positions, self.sound_speed, self.noise["delay_std_s"], rng)
-        problem = Problem(times=times, delays=tau, sensors=self._assumed_sensors(), sigma=self.weight_std_s,
+        tau = measured_delays(true_sensors, positions, self.sound_speed, delay_std_s, rng)
+        problem = Problem(times=times, delays=tau, sensors=self._assumed_sensors(),
+                          sigma=self.weight_std_for(delay_std_s),
                           sound_speed=self.sound_speed, side=self.side())
         speed = self.contact["speed"]
         modes = {UNCONSTRAINED: problem}

@@ -3,6 +3,11 @@
 | name          | module          | iterations count             | evaluations count                       |
 |---------------|-----------------|------------------------------|-----------------------------------------|
 | gauss-newton  | gauss_newton.py | Gauss-Newton steps taken     | residual evaluations (steps + halvings) |
+| ipopt         | casadi_.py      | IPOPT iterations (iter_count)| cost evaluations (n_call_nlp_f)         |
+| sqp-box       | sqp.py          | SQP steps, accepted/rejected | residual evaluations (start + trials)   |
+| sqp-soc       | sqp.py          | SQP steps, accepted/rejected | residual evaluations (start + trials)   |
+| scipy-lsq     | scipy_.py       | Jacobian evaluations (njev)  | residual evaluations (nfev)             |
+| scipy-slsqp   | scipy_.py       | SLSQP iterations (nit)       | cost+gradient evaluations (nfev)        |
 
 Each entry names the module and class and the import names the solver needs; listing the
 names imports none of them.

@@ -1,0 +1,374 @@
+"""The ``ctma`` command: solvers, solve, sweep, figure, compare, reproduce.
+
+Bad input (an unknown scenario, solver or figure, a malformed scenario file, an unreachable
+Dask scheduler, an output that holds another set-up) gives a one-line message on stderr and
+exit status 2, never a traceback. An interrupted sweep exits with 130; the rows of its
+finished batches are saved, and rerunning the same command resumes it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+import warnings
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+
+from . import harness
+from .executors import DEFAULT_DASK_TIMEOUT_S, make_executor
+from .scenario import Scenario, load_scenario
+from .storage import read_table
+
+EXIT_USAGE = 2
+EXIT_FAILURE = 1
+EXIT_INTERRUPTED = 130
+DEFAULT_SOLVER = "gauss-newton"
+QUICK_FREQUENCIES, QUICK_RUNS = 9, 5
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, like every other bad input (argparse prints usage too)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _say(message: str) -> None:
+    """A one-line note or error on stderr."""
+    print(" ".join(str(message).split()), file=sys.stderr)
+
+
+# -- text output ----------------------------------------------------------------------------
+def _cell(value) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def format_table(headers, rows) -> str:
+    """A plain text table: numbers right-aligned, text left-aligned, NaN as ``-``."""
+    cells = [[_cell(v) for v in row] for row in rows]
+    def is_number(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    numeric = [all(is_number(row[i]) or row[i] is None for row in rows) and any(is_number(row[i]) for row in rows)
+               for i in range(len(headers))]
+    widths = [max([len(str(h)), *(len(r[i]) for r in cells)]) for i, h in enumerate(headers)]
+
+    def line(values):
+        return "  ".join(v.rjust(w) if num else v.ljust(w) for v, w, num in zip(values, widths, numeric)).rstrip()
+
+    return "\n".join([line([str(h) for h in headers]), line(["-" * w for w in widths]), *map(line, cells)])
+
+
+def _frame_text(frame) -> str:
+    return format_table(list(frame.columns), [[_plain(v) for v in row] for row in frame.itertuples(index=False)])
+
+
+def _plain(value):
+    """numpy scalars as Python ones (for the table cells and JSON); NaN and inf as None."""
+    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+# -- shared arguments -----------------------------------------------------------------------
+def _solver_names(args) -> list[str] | None:
+    """``--solver a --solver b`` or ``--solver a,b``; None when not given."""
+    if not args.solver:
+        return None
+    return [name for item in args.solver for name in item.split(",") if name]
+
+
+def _usable_solvers() -> list[str]:
+    """Installed solvers that load here; a note on stderr for each one that does not."""
+    usable = []
+    for name, reason in harness.solver_availability().items():
+        if reason is None:
+            usable.append(name)
+        else:
+            _say(f"note: skipping solver {name}: {reason}")
+    return usable
+
+
+def _scenario(args, name: str | None = None) -> Scenario:
+    scenario = load_scenario(name or args.scenario)
+    if getattr(args, "quick", False):
+        scenario = harness.coarsen(scenario, QUICK_FREQUENCIES, QUICK_RUNS)
+    return scenario
+
+
+def _executor(args):
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.dask_timeout <= 0:
+        raise ValueError(f"--dask-timeout must be > 0, got {args.dask_timeout:g}")
+    return make_executor(workers=args.workers, dask=args.dask, timeout=args.dask_timeout)
+
+
+def _sweep(args, scenario: Scenario, solvers, executor, out=None):
+    if args.batch_size is not None and args.batch_size < 1:
+        raise ValueError(f"--batch-size must be >= 1, got {args.batch_size}")
+    refused = harness.unsupported(scenario, solvers)
+    for solver in solvers:
+        modes = [mode for name, mode in refused if name == solver]
+        if modes:
+            _say(f"note: {scenario.name}: {solver} skips mode(s) {', '.join(modes)}: {refused[solver, modes[0]]}")
+    return harness.sweep(scenario, solvers, out=out, executor=executor, batch=args.batch_size,
+                         progress=False if args.quiet else None)
+
+
+# -- commands -------------------------------------------------------------------------------
+def cmd_solvers(args) -> int:
+    rows = [[name, reason is None, reason or ""] for name, reason in harness.solver_availability().items()]
+    print(format_table(["solver", "installed", "note"], rows))
+    return 0
+
+
+_POLAR_HEADERS = ["range [L]", "bearing [deg]", "speed [L/s]", "course [deg]"]
+_POLAR = ("range", "bearing", "speed", "course")
+
+
+def cmd_solve(args) -> int:
+    scenario = _scenario(args)
+    solvers = _solver_names(args) or [DEFAULT_SOLVER]
+    if len(solvers) > 1:
+        raise ValueError(f"solve takes one --solver, got {', '.join(solvers)} (compare runs several)")
+    solver = harness.check_solvers(solvers, {})[0]
+    p = scenario.perturbation
+    frequency = p["frequency"] if args.frequency is None else args.frequency
+    amplitude = p["amplitude"] if args.amplitude is None else args.amplitude
+    if not (math.isfinite(frequency) and frequency >= 0.0):
+        raise ValueError(f"--frequency must be a finite number >= 0, got {frequency!r}")
+    if not math.isfinite(amplitude):
+        raise ValueError(f"--amplitude must be finite, got {amplitude!r}")
+    if args.run < 0:
+        raise ValueError(f"--run must be >= 0, got {args.run}")
+    point = harness.Realization(frequency, amplitude, args.run, tuple((m, solver) for m in scenario.mode_names))
+    rows = harness.solve_realization(scenario, point, seed=args.seed)
+    if args.json:
+        print(json.dumps([{k: _plain(v) for k, v in row.items()} for row in rows], indent=1))
+        return 0
+    first = rows[0]
+    print(f"{scenario.name}: f_n = {frequency:g}, amplitude = {amplitude:g}, phase = {first['phase_deg']:g} deg, "
+          f"seed = {first['seed']}, run = {args.run}, solver = {solver}")
+    table = [["", "truth", *(first[f"true_{q}"] for q in _POLAR), None, ""]]
+    for row in rows:
+        table.append([row["mode"], "estimate", *(row[f"est_{q}"] for q in _POLAR), row["iterations"], row["status"]])
+        table.append(["", "error", *(row[f"err_{q}"] for q in _POLAR), None, ""])
+    print(format_table(["mode", "", *_POLAR_HEADERS, "iterations", "status"], table))
+    for row in rows:
+        if not row["success"]:
+            print(f"{row['mode']}: {row['message']}")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    scenario = _scenario(args)
+    solvers = _solver_names(args) or [DEFAULT_SOLVER]
+    out = Path(args.out or f"{scenario.name}.parquet")
+    tic = time.perf_counter()
+    with _executor(args) as executor:
+        table = _sweep(args, scenario, solvers, executor, out)
+    failed = int((~table["success"]).sum())
+    print(f"{scenario.name}: {len(table)} rows ({failed} failed) for {', '.join(solvers)} -> {out} "
+          f"in {time.perf_counter() - tic:.1f} s")
+    return 0
+
+
+def _figures_module():
+    import matplotlib
+
+    matplotlib.use("Agg")  # the CLI only writes files; never needs a display
+    from . import figures
+
+    return figures
+
+
+def cmd_figure(args) -> int:
+    figures = _figures_module()
+    if args.name not in figures.FIGURES:
+        raise ValueError(f"unknown figure {args.name!r}; available: {', '.join(figures.FIGURES)}")
+    scenario_name, draw = figures.FIGURES[args.name]
+    solvers = _solver_names(args)
+    if args.table:
+        table = read_table(args.table)
+    else:
+        with _executor(args) as executor:
+            table = _sweep(args, _scenario(args, scenario_name), solvers or [DEFAULT_SOLVER], executor)
+    solver = solvers[0] if solvers and len(solvers) == 1 else None
+    if solvers and len(solvers) > 1:
+        table = table[table["solver"].isin(solvers)]
+    figure = draw(table, solver=solver)
+    out = Path(args.out or f"{args.name}.png")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, bbox_inches="tight")
+    print(out)
+    return 0
+
+
+def _comparison(table) -> str:
+    from .report import summarize
+
+    summary = summarize(table)
+    keep = [c for c in summary.columns if c in ("solver", "mode", "tasks") or
+            c.startswith(("success", "median time", "median iterations", "RMS", "mirrors"))]
+    return _frame_text(summary[keep or list(summary.columns)])
+
+
+def cmd_compare(args) -> int:
+    scenario = _scenario(args)
+    solvers = _solver_names(args) or _usable_solvers()
+    with _executor(args) as executor:
+        table = _sweep(args, scenario, solvers, executor, Path(args.out) if args.out else None)
+    print(f"{scenario.name}: {scenario.title}")
+    print(_comparison(table))
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    figures = _figures_module()
+    from .report import write_report
+
+    out_dir = Path(args.out or ("results/quick" if args.quick else "results"))
+    solvers = _solver_names(args) or _usable_solvers()
+    names = list(dict.fromkeys(scenario for scenario, _ in figures.FIGURES.values()))
+    scenarios = [_scenario(args, name) for name in names]
+    harness.check_solvers(solvers, {})
+    tables, seconds = {}, {}
+    tic = time.perf_counter()
+    with _executor(args) as executor:
+        for scenario in scenarios:
+            start = time.perf_counter()
+            tables[scenario.name] = _sweep(args, scenario, solvers, executor, out_dir / f"{scenario.name}.parquet")
+            seconds[scenario.name] = time.perf_counter() - start
+    sweeps_s = time.perf_counter() - tic
+    import pandas as pd
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        paths = figures.save_figures(pd.concat(tables.values(), ignore_index=True), out_dir, solvers=solvers)
+    for warning in caught:
+        _say(f"note: {warning.message}")
+    report = write_report(tables, out_dir, paths)
+    rows = [[name, len(tables[name]), int((~tables[name]["success"]).sum()), seconds[name]] for name in tables]
+    print(format_table(["scenario", "rows", "failed", "wall time [s]"], rows))
+    shares = harness.time_shares(pd.concat(tables.values(), ignore_index=True))
+    print(format_table(["solver", "solve time [s]", "share of solve time"],
+                       [[name, float(r.solve_time_s), float(r.share)] for name, r in shares.iterrows()]))
+    print(f"sweeps {sweeps_s:.1f} s, total {time.perf_counter() - tic:.1f} s; "
+          f"{len(paths)} figures and {report} in {out_dir}")
+    return 0
+
+
+# -- parser ---------------------------------------------------------------------------------
+def _add_executor_arguments(p) -> None:
+    g = p.add_argument_group("execution")
+    g.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: the number of cores; 1: in this process)")
+    g.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="run on a Dask scheduler at ADDRESS, or 'local' to start a LocalCluster of --workers")
+    g.add_argument("--dask-timeout", type=float, default=DEFAULT_DASK_TIMEOUT_S, metavar="SECONDS",
+                   help=f"give up connecting to --dask after this long (default {DEFAULT_DASK_TIMEOUT_S:g})")
+    g.add_argument("--batch-size", type=int, default=None, metavar="B",
+                   help="realizations per batch (one saved part each; default: automatic, at most 16)")
+    g.add_argument("--quiet", action="store_true",
+                   help="no progress bar (it is off anyway when stderr is not a terminal)")
+
+
+def _add_solver_argument(p, what: str) -> None:
+    p.add_argument("--solver", action="append", metavar="NAME", help=what + " (repeat, or comma-separated)")
+
+
+def _add_quick_argument(p) -> None:
+    p.add_argument("--quick", action="store_true",
+                   help=f"coarse grid: at most {QUICK_FREQUENCIES} frequencies and {QUICK_RUNS} Monte Carlo runs")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="ctma", description="Constrained passive contact tracking: solve, sweep, compare, "
+                     "and reproduce the paper's figures.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("solvers", help="list the registered solvers, installed or not (with the reason)")
+    p.set_defaults(handler=cmd_solvers)
+
+    p = sub.add_parser("solve", help="solve one realization of a scenario in every mode")
+    p.add_argument("scenario", help="built-in scenario name (e.g. fig6) or path to a TOML file")
+    p.add_argument("--solver", action="append", metavar="NAME", help=f"solver (default {DEFAULT_SOLVER})")
+    p.add_argument("--frequency", type=float, help="f_n, cycles per window (default: the scenario's [perturbation])")
+    p.add_argument("--amplitude", type=float, help="d0/L, theta0 (rad) or h/L (default: the scenario's)")
+    p.add_argument("--seed", type=int, help="sweep seed (default: the scenario's); the realization is seeded "
+                   "SeedSequence([seed, run]) as in a sweep")
+    p.add_argument("--run", type=int, default=0, help="Monte Carlo run index (default 0)")
+    p.add_argument("--json", action="store_true", help="print the rows (sweep-table columns) as JSON")
+    p.set_defaults(handler=cmd_solve)
+
+    p = sub.add_parser("sweep", help="run a scenario's sweep into a resumable table")
+    p.add_argument("scenario", help="built-in scenario name or path to a TOML file")
+    _add_solver_argument(p, f"solver(s) to run (default {DEFAULT_SOLVER})")
+    p.add_argument("--out", metavar="FILE", help="table file, .parquet or .csv (default SCENARIO.parquet); "
+                   "rows are saved as they finish in FILE.parts/, and rerunning resumes")
+    _add_quick_argument(p)
+    _add_executor_arguments(p)
+    p.set_defaults(handler=cmd_sweep)
+
+    p = sub.add_parser("figure", help="draw one of the paper's figures (fig4 ... fig9b)")
+    p.add_argument("name", help="figure name: fig4, fig5, fig6a, fig6b, fig7a, fig7b, fig8, fig9a, fig9b")
+    p.add_argument("--from", dest="table", metavar="TABLE",
+                   help="sweep table to draw from (default: run the figure's scenario now)")
+    _add_solver_argument(p, f"solver to show (default {DEFAULT_SOLVER} when sweeping now)")
+    p.add_argument("--out", metavar="FILE", help="image file (default NAME.png; .svg, .pdf also work)")
+    _add_quick_argument(p)
+    _add_executor_arguments(p)
+    p.set_defaults(handler=cmd_figure)
+
+    p = sub.add_parser("compare", help="sweep a scenario with several solvers and print the comparison")
+    p.add_argument("scenario", help="built-in scenario name or path to a TOML file")
+    _add_solver_argument(p, "solvers to compare (default: every installed one)")
+    p.add_argument("--out", metavar="FILE", help="also keep the table in FILE (.parquet or .csv; resumable)")
+    _add_quick_argument(p)
+    _add_executor_arguments(p)
+    p.set_defaults(handler=cmd_compare)
+
+    p = sub.add_parser("reproduce", help="every figure scenario x every installed solver: tables, figures, report.md")
+    p.add_argument("--out", metavar="DIR", help="output directory (default results, or results/quick with --quick)")
+    _add_solver_argument(p, "solvers (default: every installed one)")
+    _add_quick_argument(p)
+    _add_executor_arguments(p)
+    p.set_defaults(handler=cmd_reproduce)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Run ``ctma`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error (2), already printed
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    try:
+        return args.handler(args)
+    except KeyboardInterrupt:
+        _say("ctma: interrupted; the rows of finished batches are saved: rerun the same command to resume")
+        return EXIT_INTERRUPTED
+    except BrokenProcessPool as exc:
+        _say(f"ctma: error: a worker process died ({exc}); finished batches are saved: rerun to resume")
+        return EXIT_FAILURE
+    except (ValueError, ImportError, OSError) as exc:  # ScenarioError, StoreError, ExecutorError, missing files
+        _say(f"ctma: error: {exc}")
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,534 @@
+"""The paper's figures 4-9 (DESIGN section 4) and the efficiency figure, drawn from the sweep table.
+
+Every draw function has the signature
+``draw(table, solver=None, ax=None, *, theory="auto", scenario=None)`` and returns the
+:class:`matplotlib.figure.Figure` it drew on. It takes its simulated data from the long sweep
+table (one row per scenario, solver, mode, frequency, amplitude, noise level and run: the
+contract the harness writes), never re-runs a solver, and never calls ``plt.show()``: figures
+are built with :class:`matplotlib.figure.Figure`, which needs no pyplot state and no display.
+
+Rows whose ``success`` is False are left out of every mean and ratio; a frequency with no
+successful row is a NaN point (a gap in the curve), not a line bridged over it. The paper's
+figures show one noise level; a table holding several is refused (select one).
+
+Theory beside simulation
+    ``theory`` is the hook for analytic overlays, a dict ``name -> curve`` drawn as dashed
+    lines labelled ``"theory: name"``. A curve is an ``(x, y)`` pair (a black line) or a
+    :class:`TheoryCurve` (coloured as the amplitude or mode it belongs to, or drawn as a band
+    around a simulated mean). The default ``"auto"`` computes the figure's overlays with
+    :mod:`constrained_tma.theory` from ``scenario`` -- by default the built-in scenario named in
+    the table, if the table's true state and noise levels match it (pass ``scenario=`` for a
+    table swept from a modified copy) -- never from a solver: figures 4, 5 the first-order
+    speed error, 8 the Cramer-Rao std of speed, 9a the first-order range-bias ratio and 9b the
+    Cramer-Rao range-variance ratio (speed-fixed / unconstrained bound), the efficiency figure
+    the second-order speed prediction. ``theory=None`` draws none.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.ticker import FormatStrFormatter, NullFormatter
+
+from . import theory as _theory
+from .metrics import PARAMETERS
+from .scenario import UNCONSTRAINED, Scenario
+
+__all__ = [
+    "FIGURES", "OVERLAY_FIGURES", "FigureDataError", "RATIO_FLOOR_RTOL", "ANGLE_FLOOR_DEG", "TheoryCurve",
+    "ratio_floor", "speed_sensitivity", "error_ratios", "speed_statistics", "range_error_ratios",
+    "figure_theory", "draw_fig4", "draw_fig5", "draw_fig6a", "draw_fig6b", "draw_fig7a", "draw_fig7b",
+    "draw_fig8", "draw_fig9a", "draw_fig9b", "draw_efficiency", "save_figures",
+]
+
+# -- masking floors -------------------------------------------------------------------------
+# A ratio constrained/unconstrained is meaningless where the unconstrained error is at the
+# level of the solver's convergence tolerance or of round-off (the bearing error of the
+# broadside geometry is ~1e-14 deg). Floors are one part in a million of the truth's own scale:
+# range 1e-6 R_true (L), speed 1e-6 S_true (L/s), and for angles one microradian, the angle a
+# 1e-6 relative change of position subtends, so all four floors mean the same relative accuracy.
+RATIO_FLOOR_RTOL = 1e-6
+ANGLE_FLOOR_DEG = float(np.degrees(RATIO_FLOOR_RTOL))
+FLOOR_TEXT = ("masked where unconstrained |error| <= floor:\n"
+              f"range {RATIO_FLOOR_RTOL:g} R_true, speed {RATIO_FLOOR_RTOL:g} S_true, "
+              f"bearing/course {ANGLE_FLOOR_DEG:.2g} deg (1 µrad)")
+
+PARAMETER_COLORS = {"range": "tab:blue", "bearing": "tab:orange", "speed": "tab:green", "course": "tab:red"}
+MODE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
+AMPLITUDE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
+                    "tab:pink", "tab:gray", "tab:olive", "tab:cyan")
+SOLVER_STYLES = (("-", "o"), ("--", "s"), (":", "^"), ("-.", "D"), ((0, (5, 1)), "v"), ((0, (1, 1)), "x"))
+AMPLITUDE_STYLES = ("-", "--", ":", "-.")
+FIGSIZE = (7.0, 4.5)
+DPI = 150
+F_LABEL = "normalized frequency $f_n$ (cycles per window $N T$)"
+NOISE_LABEL = r"delay noise std $\sigma$ (s)"
+THEORY_STYLE = dict(ls=(0, (5, 2)), lw=2.0, alpha=0.75)  # dashes unlike any solver's line style
+# Two lines, the quantity then the ratio, so that the label fits the axes height.
+RATIO_LABEL = "{} ratio\nconstrained / unconstrained (dimensionless)"
+PAIR_KEYS = ["frequency", "amplitude", "run"]
+
+
+class FigureDataError(ValueError):
+    """The table lacks the rows a figure needs (its scenario, a mode, or a unique solver)."""
+
+
+@dataclass(frozen=True)
+class TheoryCurve:
+    """An analytic overlay: ``y`` against ``x`` (f_n; the noise std in the efficiency figure).
+
+    Drawn dashed in the colour of ``mode``, else of ``amplitude``, else of ``parameter``, else
+    black. ``spread``: ``y`` is a standard deviation, drawn as the band mean +- y around the
+    simulated mean of ``mode`` (figure 8).
+    """
+
+    x: np.ndarray = field(default_factory=lambda: np.empty(0))
+    y: np.ndarray = field(default_factory=lambda: np.empty(0))
+    amplitude: float | None = None
+    mode: str | None = None
+    parameter: str | None = None
+    spread: bool = False
+
+
+@dataclass(frozen=True)
+class _Spec:
+    key: str           # "fig6a"
+    scenario: str      # built-in scenario the figure belongs to
+    caption: str       # the paper's caption
+    amplitude: str     # how the amplitude is named, with a {} for its value
+
+
+_DISTORTION = "$d/L$ = {:g}"
+_ROTATION = r"$\theta_0$ = {:g} rad"
+
+
+# -- table access ---------------------------------------------------------------------------
+def _scenario_rows(table: pd.DataFrame, scenario: str) -> pd.DataFrame:
+    """Rows of ``scenario``; a table holding exactly one other scenario is drawn as is, so a
+    user's own scenario can be shown in the layout of a paper figure."""
+    if "scenario" not in table.columns:
+        return table
+    names = list(pd.unique(table["scenario"]))
+    if scenario in names:
+        return table[table["scenario"] == scenario]
+    if len(names) == 1:
+        return table
+    raise FigureDataError(f"table has no rows of scenario {scenario!r} (it holds {names})")
+
+
+def _one_solver(rows: pd.DataFrame, solver: str | None) -> str:
+    names = list(pd.unique(rows["solver"]))
+    if solver is None:
+        if len(names) != 1:
+            raise FigureDataError(f"this figure shows one solver; pick one of {names}")
+        return names[0]
+    if solver not in names:
+        raise FigureDataError(f"table has no rows of solver {solver!r} (it holds {names})")
+    return solver
+
+
+def _mode_rows(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
+    out = rows[rows["mode"] == mode]
+    if out.empty:
+        raise FigureDataError(f"table has no rows of mode {mode!r} (it holds {list(pd.unique(rows['mode']))})")
+    return out
+
+
+def _modes(rows: pd.DataFrame) -> list[str]:
+    """Modes of the rows, unconstrained first, then the constraint settings in table order."""
+    modes = list(pd.unique(rows["mode"]))
+    return sorted(modes, key=lambda m: m != UNCONSTRAINED)
+
+
+def _constrained_modes(rows: pd.DataFrame) -> list[str]:
+    modes = [m for m in _modes(rows) if m != UNCONSTRAINED]
+    if not modes:
+        raise FigureDataError("table has no constrained mode")
+    return modes
+
+
+def _paired(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
+    """Unconstrained and ``mode`` rows of one solver joined on (frequency, amplitude, noise level,
+    run), kept only where both solves succeeded: the ratio compares one realization under two modes."""
+    unc = _mode_rows(rows, UNCONSTRAINED)
+    con = _mode_rows(rows, mode)
+    keys = PAIR_KEYS + (["delay_std_s"] if "delay_std_s" in rows.columns else [])
+    pairs = unc.merge(con, on=keys, suffixes=("_unc", "_con"))
+    return pairs[pairs["success_unc"].astype(bool) & pairs["success_con"].astype(bool)]
+
+
+def _one_noise_level(rows: pd.DataFrame) -> float | None:
+    """The rows' noise level (s), None if the table does not say; refuses several (the paper's
+    figures show one level, and their means would mix levels)."""
+    if "delay_std_s" not in rows.columns:
+        return None
+    levels = sorted(pd.unique(rows["delay_std_s"].dropna()))
+    if len(levels) > 1:
+        raise FigureDataError(f"table holds {len(levels)} noise levels (delay_std_s = "
+                              f"{', '.join(f'{v:g}' for v in levels)}); this figure shows one: select it")
+    return float(levels[0]) if levels else None
+
+
+def _grid(rows: pd.DataFrame) -> pd.MultiIndex:
+    """Every (amplitude, frequency) point of the rows, failed or not, sorted by amplitude, then f_n."""
+    return pd.MultiIndex.from_frame(rows[["amplitude", "frequency"]].drop_duplicates()
+                                    .sort_values(["amplitude", "frequency"], kind="stable"))
+
+
+def ratio_floor(parameter: str, true_range, true_speed):
+    """Smallest unconstrained absolute error (in the parameter's unit) a ratio may divide by."""
+    if parameter == "range":
+        return RATIO_FLOOR_RTOL * np.asarray(true_range, dtype=float)
+    if parameter == "speed":
+        return RATIO_FLOOR_RTOL * np.asarray(true_speed, dtype=float)
+    if parameter in ("bearing", "course"):
+        return np.full(np.shape(true_range), ANGLE_FLOOR_DEG)
+    raise ValueError(f"unknown parameter {parameter!r}; expected one of {PARAMETERS}")
+
+
+# -- the data each figure shows -------------------------------------------------------------
+def speed_sensitivity(rows: pd.DataFrame) -> pd.Series:
+    """Mean over successful runs of (S_hat - S_true)/S_true, indexed by (amplitude, frequency),
+    NaN where no run succeeded (figures 4, 5)."""
+    ok = rows[rows["success"].astype(bool)]
+    relative = (ok["est_speed"] - ok["true_speed"]) / ok["true_speed"]
+    mean = relative.groupby([ok["amplitude"], ok["frequency"]]).mean()
+    return mean.reindex(_grid(rows))
+
+
+def error_ratios(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
+    """Ratio of constrained to unconstrained absolute error per parameter (figures 6, 7).
+
+    For each (amplitude, frequency): mean over the paired successful runs of ``|err|`` under
+    ``mode`` divided by the same mean unconstrained; NaN (masked) where the unconstrained mean
+    is at or below :func:`ratio_floor`, or where no pair succeeded.
+    """
+    pairs = _paired(rows, mode)
+    keys = [pairs["amplitude"], pairs["frequency"]]
+    out = {}
+    for p in PARAMETERS:
+        unc = pairs[f"err_{p}_unc"].abs().groupby(keys).mean()
+        con = pairs[f"err_{p}_con"].abs().groupby(keys).mean()
+        floor = pd.Series(ratio_floor(p, pairs["true_range_unc"], pairs["true_speed_unc"]),
+                          index=pairs.index).groupby(keys).mean()
+        out[p] = (con / unc).where(unc > floor)
+    return pd.DataFrame(out, columns=list(PARAMETERS)).reindex(_grid(rows))
+
+
+def speed_statistics(rows: pd.DataFrame) -> pd.DataFrame:
+    """Mean and sample std (ddof 1) of ``est_speed`` over successful runs, per (amplitude,
+    frequency), with the number of runs that entered (figure 8)."""
+    ok = rows[rows["success"].astype(bool)]
+    stats = ok["est_speed"].groupby([ok["amplitude"], ok["frequency"]]).agg(["mean", "std", "count"])
+    stats = stats.reindex(_grid(rows))
+    stats["count"] = stats["count"].fillna(0).astype(int)
+    return stats
+
+
+def range_error_ratios(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
+    """Monte Carlo range-error ratios constrained / unconstrained over paired successful runs
+    (figures 9a, 9b), per (amplitude, frequency).
+
+    ``mean``: ``|mean(err_range | mode)| / |mean(err_range | unconstrained)|``, the improvement
+    in mean (bias) range error; ``variance``: ratio of sample variances (ddof 1, needs two pairs).
+    Masked where the unconstrained |mean| is at or below the range floor, or its variance at or
+    below the floor squared.
+    """
+    pairs = _paired(rows, mode)
+    keys = [pairs["amplitude"], pairs["frequency"]]
+    unc = pairs["err_range_unc"].groupby(keys)
+    con = pairs["err_range_con"].groupby(keys)
+    floor = pd.Series(ratio_floor("range", pairs["true_range_unc"], 0.0), index=pairs.index).groupby(keys).mean()
+    mean_unc, var_unc = unc.mean().abs(), unc.var(ddof=1)
+    out = pd.DataFrame({
+        "mean": (con.mean().abs() / mean_unc).where(mean_unc > floor),
+        "variance": (con.var(ddof=1) / var_unc).where(var_unc > floor**2),
+    })
+    return out.reindex(_grid(rows))
+
+
+# -- drawing --------------------------------------------------------------------------------
+def _axes(ax):
+    if ax is None:
+        fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+        ax = fig.add_subplot()
+    return ax.figure, ax
+
+
+def _draw_theory(ax, theory: dict | None) -> None:
+    for name, (f, y) in (theory or {}).items():
+        ax.plot(np.asarray(f, dtype=float), np.asarray(y, dtype=float), "k--", lw=1.2, label=f"theory: {name}")
+
+
+def _finish(ax, title: str, ylabel: str, log_y: bool, legend_title: str | None = None, handles=None) -> None:
+    ax.set_xscale("log")
+    # Plain numbers (0.3, 1, 3) read better than 3x10^-1 for f_n, and need no mathtext layout;
+    # the 2..9 ticks are labelled only when the grid spans less than two decades.
+    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
+    lo, hi = ax.get_xlim()
+    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g") if hi / lo < 100.0 else NullFormatter())
+    if log_y:
+        ax.set_yscale("log")
+    ax.set_xlabel(F_LABEL)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    if handles is None:
+        ax.legend(fontsize=7, title=legend_title, title_fontsize=7)
+    else:
+        ax.legend(handles=handles, fontsize=7, title=legend_title, title_fontsize=7)
+
+
+def _amplitude_series(series: pd.Series):
+    """(amplitude, frequencies, values) per amplitude of an (amplitude, frequency)-indexed series."""
+    for amplitude, part in series.groupby(level="amplitude", sort=False):
+        yield amplitude, part.index.get_level_values("frequency").to_numpy(), part.to_numpy(dtype=float)
+
+
+def _bounds_text(rows: pd.DataFrame) -> str:
+    """S_min/S_true and S_max/S_true of a constrained mode, read from the table."""
+    lo = float(np.nanmedian(rows["speed_min"] / rows["true_speed"]))
+    hi = float(np.nanmedian(rows["speed_max"] / rows["true_speed"]))
+    return f"$S_{{min}}/S_{{true}}$ = {lo:g}, $S_{{max}}/S_{{true}}$ = {hi:g}"
+
+
+def _solver_rows(spec: _Spec, table: pd.DataFrame, solver: str | None) -> tuple[str, pd.DataFrame]:
+    rows = _scenario_rows(table, spec.scenario)
+    name = _one_solver(rows, solver)
+    return name, rows[rows["solver"] == name]
+
+
+def _amplitude_text(spec: _Spec, amplitudes) -> tuple[dict, str]:
+    """Legend suffix per amplitude (only when there are several) and the title's amplitude (when one)."""
+    several = len(amplitudes) > 1
+    suffix = {a: f", {spec.amplitude.format(a)}" if several else "" for a in amplitudes}
+    return suffix, "" if several else f", {spec.amplitude.format(amplitudes[0])}"
+
+
+def _amplitude_style(j: int) -> str:
+    return AMPLITUDE_STYLES[j % len(AMPLITUDE_STYLES)]
+
+
+def _unit_ratio_line(ax) -> None:
+    ax.axhline(1.0, color="k", lw=0.8, ls=":", label="ratio 1 (no improvement)")
+
+
+def _sensitivity_figure(spec: _Spec, table, solver, ax, theory) -> Figure:
+    """Figures 4, 5: speed error / S_true vs f_n, unconstrained, one colour per amplitude and
+    one line style per solver (solvers overlaid)."""
+    rows = _mode_rows(_scenario_rows(table, spec.scenario), UNCONSTRAINED)
+    solvers = list(pd.unique(rows["solver"])) if solver is None else [_one_solver(rows, solver)]
+    fig, ax = _axes(ax)
+    amplitudes = list(pd.unique(rows["amplitude"]))
+    colors = {a: AMPLITUDE_COLORS[i % len(AMPLITUDE_COLORS)] for i, a in enumerate(amplitudes)}
+    styles = {s: SOLVER_STYLES[i % len(SOLVER_STYLES)] for i, s in enumerate(solvers)}
+    # Solvers that agree draw on top of each other: hollow markers growing with the solver's
+    # index stay visible as concentric marks.
+    sizes = {s: 3.0 + 2.0 * i for i, s in enumerate(solvers)}
+    for name in solvers:
+        ls, marker = styles[name]
+        sensitivity = speed_sensitivity(rows[rows["solver"] == name])
+        for amplitude, f, y in _amplitude_series(sensitivity):
+            ax.plot(f, y, ls=ls, marker=marker, ms=sizes[name], mfc="none", color=colors[amplitude],
+                    label=f"{name}, {spec.amplitude.format(amplitude)}")
+    ax.axhline(0.0, color="0.5", lw=0.8, label="_zero")
+    _draw_theory(ax, theory)
+    # The legend separates colour (amplitude) from style (solver) instead of listing every pair.
+    handles = [Line2D([], [], color=colors[a], label=spec.amplitude.format(a)) for a in amplitudes]
+    handles += [Line2D([], [], color="k", ls=styles[s][0], marker=styles[s][1], ms=sizes[s], mfc="none", label=s)
+                for s in solvers]
+    handles += [line for line in ax.lines if line.get_label().startswith("theory: ")]
+    _finish(ax, f"Figure {spec.key[3:]}: {spec.caption}\nunconstrained; solver: {', '.join(solvers)}",
+            r"speed error $(\hat S - S_{true})/S_{true}$ (dimensionless)", log_y=False, handles=handles)
+    return fig
+
+
+def _improvement_figure(spec: _Spec, mode: str, table, solver, ax, theory) -> Figure:
+    """Figures 6, 7: ratio of constrained to unconstrained absolute error, four parameters."""
+    name, rows = _solver_rows(spec, table, solver)
+    ratios = error_ratios(rows, mode)
+    fig, ax = _axes(ax)
+    amplitudes = list(pd.unique(ratios.index.get_level_values("amplitude")))
+    suffix, amplitude_text = _amplitude_text(spec, amplitudes)
+    for j, amplitude in enumerate(amplitudes):
+        part = ratios.xs(amplitude, level="amplitude")
+        for p in PARAMETERS:
+            y = part[p].to_numpy(dtype=float)
+            masked = " (all masked)" if np.all(np.isnan(y)) else ""
+            ax.plot(part.index.to_numpy(), y, marker="o", ms=3, ls=_amplitude_style(j), color=PARAMETER_COLORS[p],
+                    label=f"{p}{suffix[amplitude]}{masked}")
+    _unit_ratio_line(ax)
+    _draw_theory(ax, theory)
+    _finish(ax, f"Figure {spec.key[3:]}: {spec.caption}{amplitude_text}\n{mode}: "
+            f"{_bounds_text(_mode_rows(rows, mode))}; solver: {name}",
+            RATIO_LABEL.format("|error|"), log_y=True, legend_title=FLOOR_TEXT)
+    return fig
+
+
+def _mode_colors(modes) -> dict[str, str]:
+    return {m: MODE_COLORS[i % len(MODE_COLORS)] for i, m in enumerate(modes)}
+
+
+def _speed_figure(spec: _Spec, table, solver, ax, theory) -> Figure:
+    """Figure 8: mean speed estimate over runs vs f_n per mode, band mean +- one std."""
+    name, rows = _solver_rows(spec, table, solver)
+    fig, ax = _axes(ax)
+    modes = _modes(rows)
+    colors = _mode_colors(modes)
+    amplitudes = list(pd.unique(rows["amplitude"]))
+    suffix, amplitude_text = _amplitude_text(spec, amplitudes)
+    for mode in modes:
+        stats = speed_statistics(rows[rows["mode"] == mode])
+        for j, amplitude in enumerate(amplitudes):
+            if amplitude not in stats.index.get_level_values("amplitude"):
+                continue
+            part = stats.xs(amplitude, level="amplitude")
+            f, mean, std = part.index.to_numpy(), part["mean"].to_numpy(float), part["std"].to_numpy(float)
+            label = f"{mode}{suffix[amplitude]}"
+            ax.plot(f, mean, marker="o", ms=3, color=colors[mode], ls=_amplitude_style(j), label=label)
+            ax.fill_between(f, mean - std, mean + std, color=colors[mode], alpha=0.2, lw=0,
+                            label=f"{label}: mean ± 1 std")
+    true_speed = float(np.nanmean(rows["true_speed"]))
+    ax.axhline(true_speed, color="k", lw=1.0, ls=":", label=f"true speed {true_speed:g} L/s")
+    _draw_theory(ax, theory)
+    runs = rows["run"].nunique()
+    _finish(ax, f"Figure 8: {spec.caption}{amplitude_text}\n{runs} runs; solver: {name}",
+            r"mean speed estimate $\hat S$ (L/s)", log_y=False)
+    return fig
+
+
+def _range_ratio_figure(spec: _Spec, statistic: str, table, solver, ax, theory) -> Figure:
+    """Figures 9a (mean range error) and 9b (range error variance), constrained / unconstrained."""
+    name, rows = _solver_rows(spec, table, solver)
+    fig, ax = _axes(ax)
+    modes = _constrained_modes(rows)
+    colors = _mode_colors([UNCONSTRAINED, *modes])
+    suffix, amplitude_text = _amplitude_text(spec, list(pd.unique(rows["amplitude"])))
+    for mode in modes:
+        ratios = range_error_ratios(rows, mode)[statistic]
+        for j, (amplitude, f, y) in enumerate(_amplitude_series(ratios)):
+            ax.plot(f, y, marker="o", ms=3, color=colors[mode], ls=_amplitude_style(j),
+                    label=f"{mode}: {_bounds_text(_mode_rows(rows, mode))}{suffix[amplitude]}")
+    _unit_ratio_line(ax)
+    _draw_theory(ax, theory)
+    what = {"mean": "|mean range error|", "variance": "range error variance"}[statistic]
+    floor = (f"masked where unconstrained |mean| <= {RATIO_FLOOR_RTOL:g} R_true" if statistic == "mean"
+             else f"masked where unconstrained variance <= ({RATIO_FLOOR_RTOL:g} R_true)²")
+    _finish(ax, f"Figure {spec.key[3:]}: {spec.caption}{amplitude_text}\n{rows['run'].nunique()} runs, "
+            f"paired successful runs; solver: {name}", RATIO_LABEL.format(what), log_y=True, legend_title=floor)
+    return fig
+
+
+# Figures that overlay every solver on one axes; the others are drawn once per solver.
+OVERLAY_FIGURES = frozenset({"fig4", "fig5"})
+
+
+def _figure(key: str, scenario: str, caption: str, amplitude: str, drawer, option, summary: str):
+    """A named draw function ``draw_<key>(table, solver=None, ax=None, *, theory=None)``."""
+    spec = _Spec(key, scenario, caption, amplitude)
+    args = () if option is None else (option,)
+
+    def draw(table: pd.DataFrame, solver: str | None = None, ax=None, *, theory: dict | None = None) -> Figure:
+        return drawer(spec, *args, table, solver, ax, theory)
+
+    draw.__name__ = draw.__qualname__ = f"draw_{key}"
+    draw.__doc__ = f"""Figure {key[3:]}: {summary}
+
+    Parameters
+    ----------
+    table : the sweep table; rows of scenario ``{scenario!r}`` are used (all rows if it holds
+        a single other scenario).
+    solver : {"the solver to show; None overlays every solver of the table." if key in OVERLAY_FIGURES
+              else "the solver to show; None is allowed when the table holds only one."}
+    ax : matplotlib axes to draw into; None makes a new Figure.
+    theory : optional ``name -> (f_n, y)`` curves drawn as dashed black lines "theory: name".
+
+    Returns
+    -------
+    The Figure holding ``ax``.
+    """
+    return draw
+
+
+_SPEED = "sensitivity of speed estimate to array {}"
+_IMPROVEMENT = "improvement via speed constraint in presence of {}"
+draw_fig4 = _figure("fig4", "fig4", _SPEED.format("distortion"), _DISTORTION, _sensitivity_figure, None,
+                    "(S_hat - S_true)/S_true vs f_n, distortion, unconstrained; solvers overlaid.")
+draw_fig5 = _figure("fig5", "fig5", _SPEED.format("rotation"), _ROTATION, _sensitivity_figure, None,
+                    "(S_hat - S_true)/S_true vs f_n, rotation, unconstrained; solvers overlaid.")
+draw_fig6a = _figure("fig6a", "fig6", _IMPROVEMENT.format("distortion"), _DISTORTION, _improvement_figure,
+                     "equality", "constrained / unconstrained |error|, equality speed constraint, distortion.")
+draw_fig6b = _figure("fig6b", "fig6", _IMPROVEMENT.format("distortion"), _DISTORTION, _improvement_figure,
+                     "inequality", "constrained / unconstrained |error|, inequality speed constraint, distortion.")
+draw_fig7a = _figure("fig7a", "fig7", _IMPROVEMENT.format("rotation"), _ROTATION, _improvement_figure,
+                     "equality", "constrained / unconstrained |error|, equality speed constraint, rotation.")
+draw_fig7b = _figure("fig7b", "fig7", _IMPROVEMENT.format("rotation"), _ROTATION, _improvement_figure,
+                     "inequality", "constrained / unconstrained |error|, inequality speed constraint, rotation.")
+draw_fig8 = _figure("fig8", "fig8", "sensitivity of mean speed estimate to distortion (Monte Carlo)", _DISTORTION,
+                    _speed_figure, None, "Monte Carlo mean speed estimate (band: mean +- one std) vs f_n per mode.")
+draw_fig9a = _figure("fig9a", "fig8", "improvement in mean range error via speed constraint (Monte Carlo)",
+                     _DISTORTION, _range_ratio_figure, "mean",
+                     "|mean range error| constrained / unconstrained vs f_n per constrained mode.")
+draw_fig9b = _figure("fig9b", "fig8", "improvement in range error variance via speed constraint (Monte Carlo)",
+                     _DISTORTION, _range_ratio_figure, "variance",
+                     "range error variance constrained / unconstrained vs f_n per constrained mode.")
+
+
+# figure key -> (scenario it belongs to, draw function)
+FIGURES = {
+    "fig4": ("fig4", draw_fig4),
+    "fig5": ("fig5", draw_fig5),
+    "fig6a": ("fig6", draw_fig6a),
+    "fig6b": ("fig6", draw_fig6b),
+    "fig7a": ("fig7", draw_fig7a),
+    "fig7b": ("fig7", draw_fig7b),
+    "fig8": ("fig8", draw_fig8),
+    "fig9a": ("fig8", draw_fig9a),
+    "fig9b": ("fig8", draw_fig9b),
+}
+FORMATS = ("png", "svg", "pdf")
+
+
+def _file_stem(key: str, solver: str | None) -> str:
+    return key if solver is None else f"{key}_{re.sub(r'[^A-Za-z0-9._-]', '_', solver)}"
+
+
+def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png") -> list[Path]:
+    """Draw and save every figure whose scenario is in ``table``.
+
+    Overlay figures (4, 5) go to ``<key>.<fmt>`` with every solver (or those in ``solvers``);
+    the others to ``<key>_<solver>.<fmt>``, one per solver. A figure whose scenario is present
+    but which lacks a mode it needs is skipped with a warning. Returns the written paths.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"fmt must be one of {FORMATS}, got {fmt!r}")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    present = set(pd.unique(table["scenario"]))
+    written = []
+    for key, (scenario, draw) in FIGURES.items():
+        if scenario not in present:
+            continue
+        rows = table[table["scenario"] == scenario]
+        names = list(pd.unique(rows["solver"])) if solvers is None else [s for s in solvers
+                                                                         if s in set(rows["solver"])]
+        jobs = [(None, rows[rows["solver"].isin(names)])] if key in OVERLAY_FIGURES else [(s, rows) for s in names]
+        for solver, data in jobs:
+            if data.empty:
+                continue
+            try:
+                fig = draw(data, solver)
+            except FigureDataError as exc:
+                warnings.warn(f"{key}: skipped ({exc})", stacklevel=2)
+                continue
+            path = out_dir / f"{_file_stem(key, solver)}.{fmt}"
+            fig.savefig(path, format=fmt)
+            written.append(path)
+    return written

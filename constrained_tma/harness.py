@@ -1,0 +1,370 @@
+"""The sweep engine: a scenario's sweep as tasks, solved a realization at a time, one row per task.
+
+A task is one (scenario, solver, mode, frequency, amplitude, delay_std_s, run): the scenario's
+sweep grid (frequency x amplitude x noise level x run) crossed with its modes (unconstrained and
+each constraint setting) and the solvers. The tasks of one grid point are solved on one
+realization (:meth:`Scenario.realize`, the same noise and the same phase for every mode and
+solver), so a ratio constrained / unconstrained (figures 6-9) compares estimates from the same
+delays.
+
+Seeds come from ``numpy.random.SeedSequence([sweep_seed, run])``: a row depends on its key
+alone, never on the executor, the batching or the order of completion. The noise levels of a
+run share its draws (scaled by the level), so levels compare like with like.
+
+Realizations are grouped into batches (several per batch, so per-task overhead stays small);
+an executor runs the batches and the store writes each finished batch as one part, so a
+sweep is resumable and an interrupt loses at most the batches in flight (see
+:mod:`constrained_tma.storage` for the layout).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from . import solvers as registry
+from .dispatch import solve
+from .executors import Executor, SerialExecutor
+from .metrics import PARAMETERS, errors, is_mirror, polar_state
+from .result import Result, Status
+from .scenario import Case, Scenario, load_scenario
+from .storage import KEY, TableStore, to_frame
+
+__all__ = ["Batch", "Realization", "batch_size", "check_solvers", "coarsen", "plan", "provenance",
+           "realization_seed", "run_batch", "solve_realization", "solver_availability", "sort_table", "sweep",
+           "task_keys", "task_pairs", "time_shares", "unsupported"]
+
+# Realizations per batch: at most this many (a part file per batch; an interrupt loses the
+# batches in flight), and about four batches per worker so the load stays balanced.
+MAX_BATCH = 16
+BATCHES_PER_WORKER = 4
+_NAN4 = np.full(4, np.nan)
+
+
+def realization_seed(seed: int, run: int) -> np.random.SeedSequence:
+    """The seed of Monte Carlo run ``run`` of a sweep seeded ``seed``.
+
+    Keyed by (seed, run) only: every frequency, amplitude, noise level, mode and solver of a
+    run sees the same draws (phase first, then the delay noise), whatever the execution order.
+    """
+    return np.random.SeedSequence([seed, run])
+
+
+@dataclass(frozen=True)
+class Realization:
+    """One grid point of a sweep, and the (mode, solver) tasks still to solve on it.
+
+    ``delay_std_s`` is the noise level (s); None: the scenario's ``[noise] delay_std_s``.
+    """
+
+    frequency: float
+    amplitude: float
+    run: int
+    tasks: tuple[tuple[str, str], ...]
+    delay_std_s: float | None = None
+
+
+@dataclass(frozen=True)
+class Batch:
+    """What a worker receives: the scenario, some realizations, and per-solver options."""
+
+    scenario: Scenario
+    realizations: tuple[Realization, ...]
+    options: dict = field(default_factory=dict)
+
+
+# -- expansion ------------------------------------------------------------------------------
+def _grid(scenario: Scenario):
+    """(frequency, amplitude, delay_std_s, run) of every grid point, in key order."""
+    for frequency in scenario.frequencies:
+        for amplitude in scenario.amplitudes:
+            for delay_std_s in scenario.delay_stds:
+                for run in range(scenario.sweep["runs"]):
+                    yield frequency, amplitude, delay_std_s, run
+
+
+def task_pairs(scenario: Scenario, solvers: Sequence[str], skip=()) -> list[tuple[str, str]]:
+    """The (mode, solver) pairs solved at every grid point, less the (solver, mode) pairs in ``skip``."""
+    return [(mode, solver) for mode in scenario.mode_names for solver in solvers if (solver, mode) not in skip]
+
+
+def task_keys(scenario: Scenario, solvers: Sequence[str], skip=()) -> list[tuple]:
+    """Every task of the sweep as a key ``(scenario, solver, mode, frequency, amplitude,
+    delay_std_s, run)`` (:data:`~constrained_tma.storage.KEY`)."""
+    pairs = task_pairs(scenario, solvers, skip)
+    return [(scenario.name, solver, mode, f, a, s, run) for f, a, s, run in _grid(scenario) for mode, solver in pairs]
+
+
+def plan(scenario: Scenario, solvers: Sequence[str], done=frozenset(), skip=()) -> list[Realization]:
+    """The realizations with tasks not in ``done`` (keys as :func:`task_keys`), in grid order."""
+    pairs = task_pairs(scenario, solvers, skip)
+    out = []
+    for f, a, s, run in _grid(scenario):
+        tasks = tuple((mode, solver) for mode, solver in pairs
+                      if (scenario.name, solver, mode, f, a, s, run) not in done)
+        if tasks:
+            out.append(Realization(f, a, run, tasks, s))
+    return out
+
+
+def unsupported(scenario: Scenario, solvers: Sequence[str], options: dict | None = None) -> dict[tuple[str, str], str]:
+    """(solver, mode) -> reason, for each mode a solver refuses (``Solver.check``), e.g. scipy-lsq
+    and speed bounds. Checked on the first grid point; such tasks are left out of the sweep
+    rather than filling the table with rows that were never solved."""
+    options = options or {}
+    f, a, s, run = next(_grid(scenario))
+    case = scenario.realize(f, a, seed=realization_seed(scenario.sweep["seed"], run), delay_std_s=s)
+    out = {}
+    for solver in solvers:
+        impl = registry.get_solver(solver)
+        merged = {**impl.defaults, **{k: v for k, v in options.get(solver, {}).items() if k != "x0"}}
+        for mode, problem in case.modes.items():
+            try:
+                impl.check(problem, merged)
+            except ValueError as exc:
+                out[solver, mode] = " ".join(str(exc).split())
+    return out
+
+
+def batch_size(realizations: int, workers: int) -> int:
+    """Realizations per batch: about ``BATCHES_PER_WORKER`` batches per worker, at most ``MAX_BATCH``."""
+    return max(1, min(MAX_BATCH, math.ceil(realizations / (BATCHES_PER_WORKER * max(workers, 1)))))
+
+
+# -- one realization -> rows ----------------------------------------------------------------
+def _state(prefix: str, x) -> dict[str, float]:
+    return {f"{prefix}_{s}": float(v) for s, v in zip(("rx", "ry", "vx", "vy"), x)}
+
+
+def _finite(x) -> bool:
+    return bool(np.all(np.isfinite(x)))
+
+
+def _geometry_columns(x, truth, problem) -> dict:
+    """Estimate and truth as state and polar columns, signed errors and the mirror flag."""
+    have_x, have_truth = problem is not None and _finite(x), problem is not None and _finite(truth)
+    est = polar_state(x, problem) if have_x else dict.fromkeys(PARAMETERS, math.nan)
+    true = polar_state(truth, problem) if have_truth else dict.fromkeys(PARAMETERS, math.nan)
+    err = errors(x, truth, problem) if have_x and have_truth else dict.fromkeys(PARAMETERS, math.nan)
+    return {**_state("x", x), **_state("true", truth),
+            **{f"est_{p}": est[p] for p in PARAMETERS}, **{f"true_{p}": true[p] for p in PARAMETERS},
+            **{f"err_{p}": err[p] for p in PARAMETERS},
+            "mirror": bool(have_x and is_mirror(x, problem))}
+
+
+def _scalar(value) -> float:
+    """A solver diagnostic as a float column; NaN if absent or not a number."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _outcome_columns(result: Result | None, message: str) -> dict:
+    if result is None:  # refused or raised: nothing was solved
+        return {"success": False, "status": Status.SOLVER_ERROR.name, "message": message,
+                "iterations": 0, "evaluations": 0, "solve_time": math.nan, "cost": math.nan,
+                "max_violation": math.nan, "lambda": math.nan, "qp_iterations": math.nan}
+    return {"success": result.success, "status": result.status.name,
+            "message": result.message, "iterations": result.iterations, "evaluations": result.evaluations,
+            "solve_time": result.solve_time, "cost": result.cost, "max_violation": result.max_violation,
+            "lambda": _scalar(result.extras.get("lambda")),
+            "qp_iterations": _scalar(result.extras.get("qp_iterations"))}
+
+
+def _noise_level(scenario: Scenario, point: Realization) -> float:
+    return scenario.noise["delay_std_s"] if point.delay_std_s is None else float(point.delay_std_s)
+
+
+def _row(scenario: Scenario, point: Realization, seed: int, mode: str, solver: str, case: Case | None,
+         result: Result | None, message: str = "") -> dict:
+    problem = case.modes[mode] if case is not None else None
+    bounds = problem.speed_bounds if problem is not None and problem.speed_bounds else (math.nan, math.nan)
+    truth = case.truth if case is not None else _NAN4
+    x = result.x if result is not None else _NAN4
+    return {"scenario": scenario.name, "solver": solver, "mode": mode, "frequency": point.frequency,
+            "amplitude": point.amplitude, "delay_std_s": _noise_level(scenario, point), "run": point.run,
+            "seed": seed,
+            "phase_deg": case.phase_deg if case is not None else math.nan,
+            "speed_min": bounds[0], "speed_max": bounds[1],
+            **_outcome_columns(result, message), **_geometry_columns(x, truth, problem)}
+
+
+def _solve_task(problem, solver: str, options: dict) -> tuple[Result | None, str]:
+    """(result, message) of one task; never raises."""
+    try:
+        return solve(problem, solver, **options), ""
+    except ValueError as exc:  # Solver.check refused this Problem (the sweep drops modes refused up front)
+        return None, f"refused: {exc}"
+    except Exception as exc:  # a solver raising past the front door must not stop the sweep
+        return None, f"{type(exc).__name__}: {exc}"
+
+
+def solve_realization(scenario: Scenario, point: Realization, options: dict | None = None,
+                      seed: int | None = None) -> list[dict]:
+    """Realize ``point`` once and solve each of its (mode, solver) tasks on it: one row per task.
+
+    ``seed`` defaults to the scenario's sweep seed. A failure (of the realization or of a
+    solver, raising or not) becomes a row with ``success == False`` and its message.
+    """
+    options = options or {}
+    seed = scenario.sweep["seed"] if seed is None else seed
+    try:
+        case = scenario.realize(point.frequency, point.amplitude, seed=realization_seed(seed, point.run),
+                                delay_std_s=_noise_level(scenario, point))
+    except Exception as exc:  # every task of this point records why, and the sweep goes on
+        message = f"realization failed: {type(exc).__name__}: {exc}"
+        return [_row(scenario, point, seed, mode, solver, None, None, message) for mode, solver in point.tasks]
+    rows = []
+    for mode, solver in point.tasks:
+        result, message = _solve_task(case.modes[mode], solver, options.get(solver, {}))
+        rows.append(_row(scenario, point, seed, mode, solver, case, result, message))
+    return rows
+
+
+def run_batch(batch: Batch) -> list[dict]:
+    """The rows of every realization in ``batch`` (what an executor runs in a worker)."""
+    return [row for point in batch.realizations
+            for row in solve_realization(batch.scenario, point, batch.options)]
+
+
+# -- solvers --------------------------------------------------------------------------------
+def solver_availability() -> dict[str, str | None]:
+    """Every registered solver -> ``None`` if it loads here, else the reason it does not."""
+    out = {}
+    for name in registry.names():
+        try:
+            registry.get_solver(name)
+            out[name] = None
+        except Exception as exc:  # ImportError with the pip hint, or a module that fails to load
+            out[name] = " ".join(str(exc).split()) or type(exc).__name__
+    return out
+
+
+def check_solvers(solvers: Iterable[str], options: dict) -> tuple[str, ...]:
+    """Solver names without repeats, each loaded here (``ValueError`` if unknown, ``ImportError``
+    if missing), and ``options`` (solver -> option dict) checked against their defaults."""
+    names = tuple(dict.fromkeys(solvers))
+    if not names:
+        raise ValueError("no solver given")
+    impls = {name: registry.get_solver(name) for name in names}
+    for name, opts in options.items():
+        if name not in impls:
+            raise ValueError(f"options given for solver {name!r}, which is not in the sweep ({', '.join(names)})")
+        unknown = sorted(set(opts) - set(impls[name].defaults) - {"x0"})
+        if unknown:
+            raise ValueError(f"solver {name!r} has no option {', '.join(map(repr, unknown))}; "
+                             f"valid: {', '.join(['x0', *sorted(impls[name].defaults)])}")
+    return names
+
+
+# -- the sweep ------------------------------------------------------------------------------
+def provenance(scenario: Scenario, options: dict) -> dict:
+    """What the rows of a store were made with: the scenario's dict, the solver options, and the
+    task key (a store written before the noise level joined the key is refused, not mixed)."""
+    return {"scenario": scenario.to_dict(), "options": options, "key": list(KEY)}
+
+
+def sweep(scenario: Scenario | str, solvers: Sequence[str] = ("gauss-newton",), *, out=None,
+          executor: Executor | None = None, batch: int | None = None, options: dict | None = None,
+          progress: bool | None = None) -> pd.DataFrame:
+    """Run every task of ``scenario``'s sweep for ``solvers``; the long-format table, one row per task.
+
+    Parameters
+    ----------
+    scenario : a Scenario, a built-in name or a TOML path.
+    solvers : registered solver names.
+    out : table file (``.parquet`` or ``.csv``) whose store keeps the rows as they finish; a
+        rerun skips finished tasks, and a different scenario or options under it is refused
+        (:class:`~constrained_tma.storage.StoreError`). ``None``: in memory only.
+    executor : where batches run (default in-process); reused, not closed.
+    batch : realizations per batch (default :func:`batch_size`).
+    options : solver name -> that solver's options (see its ``defaults``).
+    progress : a tqdm bar with rate and ETA on stderr; default when stderr is a terminal.
+
+    Modes a solver refuses (:func:`unsupported`) are left out.
+
+    Returns
+    -------
+    The rows of ``solvers`` for this scenario, sorted by key. With ``out`` the table file also
+    holds any other solver's rows already in the store.
+    """
+    scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    options = {name: dict(opts) for name, opts in (options or {}).items()}
+    solvers = check_solvers(solvers, options)
+    executor = executor or SerialExecutor()
+    skip = unsupported(scenario, solvers, options)
+    if out is None:
+        rows: list[dict] = []
+        _run(scenario, solvers, options, skip, set(), executor, batch, progress, rows.extend)
+        return sort_table(to_frame(rows), scenario)
+    with TableStore(out, provenance(scenario, options)) as store:
+        _run(scenario, solvers, options, skip, store.done_keys(), executor, batch, progress, store.append)
+        table = sort_table(store.read(), scenario)
+        store.write_table(table)
+    return table[table["solver"].isin(solvers)].reset_index(drop=True)
+
+
+def _run(scenario: Scenario, solvers, options, skip, done: set, executor: Executor, batch: int | None,
+         progress: bool | None, write: Callable[[list[dict]], object]) -> None:
+    from tqdm import tqdm
+
+    points = plan(scenario, solvers, done, skip)
+    size = batch or batch_size(len(points), executor.workers)
+    if size < 1:
+        raise ValueError(f"batch size must be >= 1, got {size!r}")
+    batches = [Batch(scenario, tuple(points[i:i + size]), options) for i in range(0, len(points), size)]
+    total = len(task_keys(scenario, solvers, skip))
+    pending = sum(len(point.tasks) for point in points)
+    show = sys.stderr.isatty() if progress is None else progress
+    with tqdm(total=total, initial=total - pending, desc=scenario.name, unit="task", disable=not show,
+              dynamic_ncols=True, file=sys.stderr) as bar:
+        for rows in executor.map_unordered(run_batch, batches):
+            write(rows)
+            bar.update(len(rows))
+
+
+def sort_table(table: pd.DataFrame, scenario: Scenario | None = None) -> pd.DataFrame:
+    """Rows by scenario, solver (registry order), mode (the scenario's order), frequency, amplitude,
+    noise level, run."""
+    solver_rank = {name: i for i, name in enumerate(registry.names())}
+    modes = scenario.mode_names if scenario is not None else ["unconstrained"]
+    mode_rank = {name: i for i, name in enumerate(modes)}
+    ranks = pd.DataFrame({
+        "_solver": table["solver"].map(lambda s: solver_rank.get(s, len(solver_rank))),
+        "_mode": table["mode"].map(lambda m: mode_rank.get(m, len(mode_rank))),
+    }, index=table.index)
+    order = pd.concat([table, ranks], axis=1).sort_values(
+        ["scenario", "_solver", "solver", "_mode", "mode", "frequency", "amplitude", "delay_std_s", "run"],
+        kind="stable").index
+    return table.loc[order].reset_index(drop=True)
+
+
+def coarsen(scenario: Scenario, frequencies: int = 9, runs: int = 5, noise_levels: int = 3) -> Scenario:
+    """The scenario on a coarse grid (``reproduce --quick``): at most ``frequencies`` points over
+    the same range (log-spaced when it starts above 0), at most ``runs`` Monte Carlo runs, and at
+    most ``noise_levels`` of its noise levels (the lowest, the highest, and evenly between)."""
+    data = scenario.to_dict()
+    grid = scenario.frequencies
+    if len(grid) > frequencies:
+        lo, hi = min(grid), max(grid)
+        values = np.geomspace(lo, hi, frequencies) if lo > 0 else np.linspace(lo, hi, frequencies)
+        data["sweep"]["frequency"] = [float(v) for v in values]
+    data["sweep"]["runs"] = min(runs, scenario.sweep["runs"])
+    levels = sorted(scenario.delay_stds)
+    if len(levels) > noise_levels:
+        picks = np.unique(np.round(np.linspace(0, len(levels) - 1, max(noise_levels, 1))).astype(int))
+        data["sweep"]["delay_std_s"] = [levels[i] for i in picks]
+    return Scenario.from_dict(data, source=scenario.source)
+
+
+# -- summaries ------------------------------------------------------------------------------
+def time_shares(table: pd.DataFrame) -> pd.DataFrame:
+    """Total solve time per solver (s) and its share of the table's total solve time."""
+    seconds = table.groupby("solver", sort=False)["solve_time"].sum()
+    return pd.DataFrame({"solve_time_s": seconds, "share": seconds / seconds.sum()})

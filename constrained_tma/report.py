@@ -1,0 +1,232 @@
+"""The comparison report (report.md): environment, per-scenario solver tables, figure links.
+
+Statistics come from the long sweep table (one row per scenario, solver, mode, frequency,
+amplitude and run). Failed rows (``success`` False) count towards the success rate and are
+listed by status; every other statistic is over the successful rows only.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+import sys
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .figures import FIGURES
+from .metrics import PARAMETERS
+from .scenario import UNCONSTRAINED
+
+__all__ = ["TIME_SHIFT_MS", "COST_GAP_TOL", "COST_FLOOR", "shifted_geometric_mean", "cost_gaps", "summarize",
+           "failures", "markdown_table", "environment", "write_report"]
+
+# Shift of the geometric mean of solve times (Mittelmann's benchmarks use one): it keeps the
+# sub-millisecond solves from dominating the mean through their logarithms.
+TIME_SHIFT_MS = 10.0
+# A solve whose cost exceeds the best of all solvers on the same task by more than this
+# relative amount has most likely stopped in another local minimum.
+COST_GAP_TOL = 1e-6
+# Denominator floor of the relative cost gap: a noise-free, unperturbed task has a zero minimum.
+COST_FLOOR = 1e-12
+UNITS = {"range": "L", "bearing": "deg", "speed": "L/s", "course": "deg"}
+TASK_KEYS = ("scenario", "mode", "frequency", "amplitude", "run")
+LIBRARIES = ("numpy", "scipy", "casadi", "qpsolvers", "clarabel", "cvxpy", "matplotlib", "pandas")
+MISSING = "n/a"
+
+
+def shifted_geometric_mean(values, shift: float) -> float:
+    """``exp(mean(log(t + shift))) - shift``; NaN for no values."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return float("nan")
+    return float(np.exp(np.mean(np.log(values + shift))) - shift)
+
+
+def cost_gaps(table: pd.DataFrame) -> pd.Series:
+    """Relative cost gap of each successful row to the best successful solver on its task.
+
+    ``(cost - c_min) / max(c_min, COST_FLOOR)`` with ``c_min`` the least cost over solvers for
+    the same scenario, mode, frequency, amplitude and run; NaN for failed rows, whose cost at
+    an unconverged or infeasible point is no candidate for the minimum.
+    """
+    ok = table["success"].astype(bool)
+    keys = [k for k in TASK_KEYS if k in table.columns]
+    cost = table["cost"].where(ok)
+    best = cost.groupby([table[k] for k in keys]).transform("min")
+    return (cost - best) / np.maximum(best, COST_FLOOR)
+
+
+def _ordered_groups(table: pd.DataFrame):
+    """(solver, mode, rows) in table order of solvers, unconstrained first within a solver."""
+    modes = sorted(pd.unique(table["mode"]), key=lambda m: m != UNCONSTRAINED)
+    for solver in pd.unique(table["solver"]):
+        for mode in modes:
+            rows = table[(table["solver"] == solver) & (table["mode"] == mode)]
+            if not rows.empty:
+                yield solver, mode, rows
+
+
+def summarize(table: pd.DataFrame) -> pd.DataFrame:
+    """One row per (solver, mode) of one scenario's table; columns carry their units."""
+    gaps = cost_gaps(table)
+    out = []
+    for solver, mode, rows in _ordered_groups(table):
+        ok = rows[rows["success"].astype(bool)]
+        gap = gaps.loc[ok.index]
+        times_ms = ok["solve_time"].to_numpy(dtype=float) * 1e3
+        line = {
+            "solver": solver, "mode": mode, "tasks": len(rows), "succeeded": len(ok),
+            "success (%)": 100.0 * len(ok) / len(rows),
+            "median time (ms)": float(np.median(times_ms)) if len(ok) else float("nan"),
+            f"SGM time (ms, shift {TIME_SHIFT_MS:g})": shifted_geometric_mean(times_ms, TIME_SHIFT_MS),
+            "median iterations": float(ok["iterations"].median()),
+            "median evaluations": float(ok["evaluations"].median()),
+            "max violation (L/s)": float(ok["max_violation"].max()),
+        }
+        for p in PARAMETERS:
+            line[f"RMS {p} ({UNITS[p]})"] = float(np.sqrt((ok[f"err_{p}"] ** 2).mean()))
+        line["max cost gap"] = float(gap.max())
+        line[f"gaps > {COST_GAP_TOL:g}"] = int((gap > COST_GAP_TOL).sum())
+        line["mirrors"] = int(ok["mirror"].astype(bool).sum())
+        out.append(line)
+    return pd.DataFrame(out)
+
+
+def failures(table: pd.DataFrame) -> pd.DataFrame:
+    """Failed rows counted by solver, mode and status."""
+    failed = table[~table["success"].astype(bool)]
+    counts = failed.groupby(["solver", "mode", "status"], sort=False).size()
+    return counts.rename("rows").reset_index()
+
+
+def _cell(value) -> str:
+    if value is None or (isinstance(value, float) and np.isnan(value)):
+        return MISSING
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.4g}"
+    return str(value).replace("|", "\\|")
+
+
+def markdown_table(frame: pd.DataFrame) -> str:
+    """A GitHub-flavoured markdown table: text left-aligned, numbers right-aligned, 4 significant
+    digits, NaN as ``n/a`` (no ``tabulate`` needed)."""
+    numeric = [pd.api.types.is_numeric_dtype(frame[c]) and not pd.api.types.is_bool_dtype(frame[c])
+               for c in frame.columns]
+    lines = ["| " + " | ".join(str(c).replace("|", "\\|") for c in frame.columns) + " |",
+             "|" + "|".join("---:" if n else ":---" for n in numeric) + "|"]
+    for row in frame.itertuples(index=False):
+        lines.append("| " + " | ".join(_cell(v) for v in row) + " |")
+    return "\n".join(lines)
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def environment() -> dict[str, str]:
+    """Where the numbers were measured: CPU, cores, Python, library versions, date (UTC)."""
+    env = {
+        "date (UTC)": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S"),
+        "CPU": _cpu_model(),
+        "cores": str(os.cpu_count()),
+        "platform": platform.platform(),
+        "Python": sys.version.split()[0],
+    }
+    for name in ("constrained-tma", *LIBRARIES):
+        try:
+            env[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            env[name] = "not installed"
+    return env
+
+
+def _figure_groups(figure_paths) -> dict[str, list[tuple[str, Path]]]:
+    """Figure paths grouped by the scenario of their figure key (file ``fig6a_<solver>.png``
+    belongs to fig6); unknown names under ``""``."""
+    groups: dict[str, list[tuple[str, Path]]] = {}
+    for path in map(Path, figure_paths):
+        key = next((k for k in FIGURES if path.stem == k or path.stem.startswith(f"{k}_")), None)
+        scenario = FIGURES[key][0] if key else ""
+        groups.setdefault(scenario, []).append((path.stem, path))
+    return groups
+
+
+def _figure_links(items, out_dir: Path) -> list[str]:
+    lines = []
+    for stem, path in items:
+        link = Path(os.path.relpath(Path(path).resolve(), out_dir.resolve())).as_posix()
+        lines.append(f"- [{stem}]({link})" if path.suffix == ".pdf" else f"- {stem}: ![{stem}]({link})")
+    return lines
+
+
+def _grid_text(values) -> str:
+    values = np.sort(pd.unique(values))
+    return f"{len(values)} ({values[0]:g} .. {values[-1]:g})" if len(values) > 1 else f"{values[0]:g}"
+
+
+def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path) -> list[str]:
+    summary = summarize(table)
+    failed = failures(table)
+    split = summary.columns.get_loc(f"RMS {PARAMETERS[0]} ({UNITS[PARAMETERS[0]]})")
+    reliability = summary.columns[:split]
+    accuracy = ["solver", "mode", *summary.columns[split:]]
+    lines = [f"## Scenario `{name}`", "",
+             f"- rows: {len(table)}; solvers: {', '.join(pd.unique(table['solver']))}; "
+             f"modes: {', '.join(sorted(pd.unique(table['mode']), key=lambda m: m != UNCONSTRAINED))}",
+             f"- frequencies f_n: {_grid_text(table['frequency'])}; amplitudes: {_grid_text(table['amplitude'])}; "
+             f"runs: {table['run'].nunique()}",
+             f"- failed rows: {int(failed['rows'].sum())} of {len(table)}, excluded from every statistic but the "
+             "success rate", ""]
+    if not failed.empty:
+        lines += ["Failures by status:", "", markdown_table(failed), ""]
+    lines += ["### Reliability and effort (successful rows)", "", markdown_table(summary[reliability]), "",
+              "### Accuracy (successful rows)", "", markdown_table(summary[accuracy]), ""]
+    if figures:
+        lines += ["### Figures", "", *_figure_links(figures, out_dir), ""]
+    return lines
+
+
+def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=()) -> Path:
+    """Write ``out_dir/report.md`` for the sweep tables keyed by scenario name; link the figures
+    (paths made relative to ``out_dir``). Returns the report's path."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    env = environment()
+    lines = ["# constrained-tma: solver comparison", "", "## Environment", "",
+             markdown_table(pd.DataFrame({"item": list(env), "value": list(env.values())})), "",
+             "## Definitions", "",
+             "- success (%): share of the rows (tasks) whose Result succeeded; failed rows are excluded "
+             "from every other statistic and counted by status.",
+             f"- times in ms (wall time around the solver); SGM: shifted geometric mean "
+             f"exp(mean(ln(t + s))) - s with shift s = {TIME_SHIFT_MS:g} ms.",
+             "- RMS error: sqrt(mean(err^2)) of the signed errors, range in L, bearing in deg, speed in L/s, "
+             "course in deg.",
+             "- cost gap: (cost - c_min) / max(c_min, "
+             f"{COST_FLOOR:g}), c_min the least cost of any successful solver on the same scenario, mode, "
+             f"frequency, amplitude and run; `gaps > {COST_GAP_TOL:g}` counts tasks where the solver most "
+             "likely stopped in another local minimum (0 by definition when only one solver ran).",
+             "- mirrors: successful estimates on the other side of the array axis than the contact.",
+             "- max violation: largest speed-bound violation in L/s (0 for the unconstrained mode).", ""]
+    groups = _figure_groups(figure_paths)
+    for name, table in tables.items():
+        lines += _scenario_section(name, table, groups.pop(name, []), out_dir)
+    leftover = [item for items in groups.values() for item in items]
+    if leftover:
+        lines += ["## Other figures", "", *_figure_links(leftover, out_dir), ""]
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines))
+    return path

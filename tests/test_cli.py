@@ -1,0 +1,214 @@
+"""The ``ctma`` command: output of solvers/solve/sweep/compare/figure, bad input, kill and resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import constrained_tma as ctma
+from constrained_tma import storage
+from constrained_tma.cli import main
+from constrained_tma.solvers import REGISTRY
+
+FIG6 = (Path(ctma.__file__).parent.parent / "scenarios" / "fig6.toml").read_text()
+
+
+def scenario_file(tmp_path: Path, lines: dict | None = None, name: str = "tiny.toml") -> Path:
+    """fig6.toml with each text ``old`` of ``lines`` replaced by ``lines[old]``, written to tmp_path."""
+    text = FIG6
+    for old, new in (lines or {}).items():
+        assert old in text, old
+        text = text.replace(old, new)
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+TINY_GRID = {'frequency = { start = 0.1, stop = 10.0, num = 61, spacing = "log" }': "frequency = [0.5, 1.0, 2.0]",
+             "samples = 100": "samples = 30"}
+
+
+def run_cli(capsys, *argv) -> tuple[int, str, str]:
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_solvers_lists_every_registered_name(capsys):
+    code, out, _ = run_cli(capsys, "solvers")
+    assert code == 0
+    listed = [line.split()[0] for line in out.splitlines()[2:]]
+    assert listed == list(REGISTRY)
+
+
+def test_solve_prints_every_mode_and_json_matches_the_api(capsys):
+    code, out, _ = run_cli(capsys, "solve", "fig6", "--frequency", "2", "--amplitude", "0.001")
+    assert code == 0
+    for mode in ("unconstrained", "equality", "inequality"):
+        assert mode in out
+    assert "truth" in out and "SUCCESS" in out
+    code, out, _ = run_cli(capsys, "solve", "fig6", "--frequency", "2", "--amplitude", "0.001", "--json")
+    rows = json.loads(out)
+    assert [r["mode"] for r in rows] == ["unconstrained", "equality", "inequality"]
+    case = ctma.load_scenario("fig6").realize(2.0, 0.001, seed=np.random.SeedSequence([0, 0]))
+    for row in rows:
+        res = ctma.solve(case.modes[row["mode"]], "gauss-newton")
+        assert [row["x_rx"], row["x_ry"], row["x_vx"], row["x_vy"]] == pytest.approx(res.x, rel=1e-12, abs=0)
+        assert row["err_speed"] == pytest.approx(ctma.errors(res.x, case.truth, case.problem)["speed"], rel=1e-9)
+        assert row["iterations"] == res.iterations and row["status"] == res.status.name
+
+
+def test_sweep_then_figure_from_its_table(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    scn = scenario_file(tmp_path, lines=TINY_GRID)
+    out = tmp_path / "fig6.parquet"
+    code, stdout, _ = run_cli(capsys, "sweep", scn, "--out", out, "--workers", "1", "--quiet")
+    assert code == 0 and "9 rows" in stdout
+    table = storage.read_table(out)
+    assert len(table) == 9 and set(table["scenario"]) == {"fig6"}
+    png = tmp_path / "fig6a.png"
+    code, _, err = run_cli(capsys, "figure", "fig6a", "--from", out, "--out", png)
+    assert code == 0, err
+    assert png.stat().st_size > 0
+
+
+def test_compare_prints_one_line_per_solver_and_mode(tmp_path, capsys):
+    solvers = [s for s in ("gauss-newton", "scipy-slsqp") if s in ctma.available_solvers()]
+    scn = scenario_file(tmp_path, lines=TINY_GRID)
+    code, out, err = run_cli(capsys, "compare", scn, "--solver", ",".join(solvers), "--workers", "1")
+    assert code == 0, err
+    lines = [line.split() for line in out.splitlines()[3:]]
+    assert {(line[0], line[1]) for line in lines} == {(s, m) for s in solvers
+                                                      for m in ("unconstrained", "equality", "inequality")}
+
+
+# -- bad input ------------------------------------------------------------------------------
+def _closed_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+BAD_FILES = {  # name -> (replacement lines in fig6.toml, text the message must contain)
+    "malformed-toml": ({"[sampling]": "[sampling"}, "malformed TOML"),
+    "unknown-key": ({"samples = 100": "samples = 100\nsamplez = 3"}, "[sampling] samplez: unknown key"),
+    "smin-above-smax": ({"speed_min = 1.0": "speed_min = 2.0"}, "S_min > S_max"),
+    "too-few-samples": ({"samples = 100": "samples = 2"}, "[sampling] samples = 2: must be >= 3"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_FILES))
+def test_bad_scenario_file_is_one_line_naming_the_file(tmp_path, capsys, case):
+    lines, expected = BAD_FILES[case]
+    path = scenario_file(tmp_path, name=f"{case}.toml", lines=lines)
+    code, out, err = run_cli(capsys, "solve", path)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1, err
+    assert str(path) in err and expected in err
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["solve", "nope"], "unknown scenario 'nope'"),
+    (["sweep", "fig6", "--solver", "nope", "--quiet"], "unknown solver 'nope'"),
+    (["solve", "fig6", "--solver", "nope"], "unknown solver 'nope'"),
+    (["figure", "fig42"], "unknown figure 'fig42'"),
+    (["sweep", "fig6", "--workers", "0"], "--workers must be >= 1"),
+    (["solve", "fig6", "--frequency", "-1"], "--frequency must be"),
+    (["sweep", "fig6", "--out", "table.txt", "--workers", "1"], ".parquet or .csv"),
+    (["solve"], "the following arguments are required: scenario"),
+])
+def test_bad_arguments_are_one_line_and_exit_2(capsys, tmp_path, monkeypatch, argv, expected):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1, err
+    assert expected in err and "Traceback" not in err
+
+
+def test_unreachable_dask_address_is_one_line_and_exit_2(tmp_path, capsys):
+    pytest.importorskip("distributed")
+    address = f"tcp://127.0.0.1:{_closed_port()}"
+    code, out, err = run_cli(capsys, "sweep", "fig6", "--dask", address, "--dask-timeout", "0.5",
+                             "--out", tmp_path / "t.parquet", "--quiet")
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "cannot reach the Dask scheduler" in err and address in err
+
+
+def test_changed_scenario_under_the_same_out_is_refused(tmp_path, capsys):
+    out = tmp_path / "t.parquet"
+    assert run_cli(capsys, "sweep", scenario_file(tmp_path, lines=TINY_GRID), "--out", out, "--workers", "1")[0] == 0
+    changed = scenario_file(tmp_path, lines={**TINY_GRID, "samples = 100": "samples = 31"})
+    code, _, err = run_cli(capsys, "sweep", changed, "--out", out, "--workers", "1")
+    assert code == 2 and "different set-up" in err and "samples" in err
+
+
+def test_module_entry_point_exits_2_without_traceback():
+    proc = subprocess.run([sys.executable, "-m", "constrained_tma", "solve", "no-such-scenario"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.strip().splitlines() == [proc.stderr.strip()] and "unknown scenario" in proc.stderr
+
+
+# -- kill and resume ------------------------------------------------------------------------
+def test_sweep_killed_midway_resumes_to_the_uninterrupted_table(tmp_path, capsys):
+    """SIGKILL a CLI sweep once some parts exist; the rerun completes it, no row lost or doubled."""
+    lines = {'frequency = { start = 0.1, stop = 10.0, num = 61, spacing = "log" }':
+             'frequency = { start = 0.1, stop = 10.0, num = 24, spacing = "log" }',
+             "runs = 1": "runs = 2", "samples = 100": "samples = 40"}
+    scn = scenario_file(tmp_path, lines=lines)
+    total_batches = 24 * 2
+    out = tmp_path / "killed.parquet"
+    args = ["sweep", str(scn), "--out", str(out), "--workers", "1", "--batch-size", "1", "--quiet"]
+    # A session of its own, so the kill reaches the sweep and nothing else.
+    proc = subprocess.Popen([sys.executable, "-m", "constrained_tma.cli", *args], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    parts_dir = tmp_path / "killed.parquet.parts"
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(parts_dir.glob("part-*.parquet"))) < 3:
+            assert proc.poll() is None, f"sweep ended before it could be killed: {proc.stderr.read()}"
+            assert time.monotonic() < deadline, "no part files appeared"
+            time.sleep(0.005)
+        os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+    saved = len(list(parts_dir.glob("part-*.parquet")))
+    assert 3 <= saved < total_batches and not out.exists()
+
+    assert main(args) == 0
+    capsys.readouterr()
+    reference = tmp_path / "reference.parquet"
+    assert main([*args[:3], str(reference), *args[4:]]) == 0
+    resumed, expected = storage.read_table(out), storage.read_table(reference)
+    assert len(resumed) == 24 * 2 * 3 and not resumed.duplicated(list(storage.KEY)).any()
+    pd.testing.assert_frame_equal(resumed.drop(columns="solve_time"), expected.drop(columns="solve_time"),
+                                  check_exact=True)
+
+
+def test_reproduce_quick_writes_tables_figures_and_report(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    out = tmp_path / "results"
+    code, stdout, err = run_cli(capsys, "reproduce", "--quick", "--solver", "gauss-newton", "--out", out,
+                                "--workers", "1", "--quiet")
+    assert code == 0, err
+    names = {"fig4", "fig5", "fig6", "fig7", "fig8"}
+    assert {p.stem for p in out.glob("*.parquet")} == names
+    assert (out / "report.md").is_file()
+    assert {p.stem.split("_")[0] for p in out.glob("*.png")} >= {"fig4", "fig6a", "fig8", "fig9b"}
+    fig8 = storage.read_table(out / "fig8.parquet")
+    assert fig8["frequency"].nunique() == 9 and fig8["run"].nunique() == 5
+    assert "gauss-newton" in stdout and "share" in stdout
+    with open(out / "fig8.parquet.parts" / "provenance.json", "rb") as f:
+        assert json.load(f)["scenario"]["sweep"]["runs"] == 5

@@ -1,0 +1,345 @@
+"""Figures 4-9 drawn from small sweep tables: the artists hold the numbers recomputed here by hand."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import matplotlib.image as mpimg
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.figure import Figure
+
+import constrained_tma as ctma
+from constrained_tma import figures
+from constrained_tma.solvers import get_solver
+
+PARAMS = ("range", "bearing", "speed", "course")
+STATE = ("rx", "ry", "vx", "vy")
+# Small grids: a few frequencies either side of the f_n = 1 lobe; fig8 needs >= 2 runs for a std.
+GRIDS = {
+    "fig4": dict(frequencies=[0.3, 1.0, 3.0], amplitudes=[1e-3, -1e-3], runs=1),
+    "fig5": dict(frequencies=[0.3, 1.0, 3.0], amplitudes=[5e-3], runs=1),
+    "fig6": dict(frequencies=[0.3, 1.0, 3.0], amplitudes=[1e-3], runs=1),
+    "fig7": dict(frequencies=[0.3, 1.0, 3.0], amplitudes=[5e-3], runs=1),
+    "fig8": dict(frequencies=[0.5, 2.0], amplitudes=[1e-3], runs=3),
+}
+
+
+def _importable_solvers() -> list[str]:
+    """The paper's estimator, one NLP solver to overlay, and one solver that refuses speed bounds
+    (its per-solver constrained figures must say so); the figures do not depend on which."""
+    out = []
+    for name in ("gauss-newton", "ipopt", "scipy-lsq"):
+        try:
+            get_solver(name)
+        except (ImportError, ValueError):  # registered, but its module is not written or its library missing
+            continue
+        out.append(name)
+    return out
+
+
+SOLVERS = _importable_solvers()
+
+
+def sweep_rows(scenario_name: str, frequencies, amplitudes, runs: int, solvers) -> pd.DataFrame:
+    """Long table rows per the sweep-table contract, built directly from ctma.solve."""
+    scn = ctma.load_scenario(scenario_name)
+    seed = scn.sweep["seed"]
+    rows = []
+    for f in frequencies:
+        for a in amplitudes:
+            for run in range(runs):
+                case = scn.realize(f, a, seed=(seed, run))
+                for solver in solvers:
+                    for mode, problem in case.modes.items():
+                        try:
+                            res = ctma.solve(problem, solver)
+                        except ValueError:  # the solver cannot honour this mode (e.g. bounds)
+                            continue
+                        lo, hi = problem.speed_bounds or (math.nan, math.nan)
+                        row = dict(scenario=scenario_name, solver=solver, mode=mode, frequency=f, amplitude=a,
+                                   run=run, seed=seed, phase_deg=case.phase_deg, speed_min=lo, speed_max=hi,
+                                   success=res.success, status=res.status.name, message=res.message,
+                                   iterations=res.iterations, evaluations=res.evaluations,
+                                   solve_time=res.solve_time, cost=res.cost, max_violation=res.max_violation,
+                                   mirror=ctma.is_mirror(res.x, problem))
+                        row |= {f"x_{k}": v for k, v in zip(STATE, res.x)}
+                        row |= {f"true_{k}": v for k, v in zip(STATE, case.truth)}
+                        row |= {f"est_{k}": v for k, v in ctma.polar_state(res.x, problem).items()}
+                        row |= {f"true_{k}": v for k, v in ctma.polar_state(case.truth, problem).items()}
+                        row |= {f"err_{k}": v for k, v in ctma.errors(res.x, case.truth, problem).items()}
+                        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+@pytest.fixture(scope="module")
+def tables() -> dict[str, pd.DataFrame]:
+    return {name: sweep_rows(name, solvers=SOLVERS, **grid) for name, grid in GRIDS.items()}
+
+
+def _line(ax, label):
+    matches = [line for line in ax.lines if line.get_label() == label]
+    assert len(matches) == 1, f"no unique line {label!r} in {[l.get_label() for l in ax.lines]}"
+    return matches[0]
+
+
+def _xy(line):
+    return np.asarray(line.get_xdata(), dtype=float), np.asarray(line.get_ydata(), dtype=float)
+
+
+def _rows(table, **where):
+    """Plain-python selection: list of row dicts matching every key == value."""
+    return [r for r in table.to_dict("records") if all(r[k] == v for k, v in where.items())]
+
+
+def _modes_of(table, solver) -> set[str]:
+    return set(table.loc[table["solver"] == solver, "mode"])
+
+
+def _check_frequency_axis(ax):
+    assert ax.get_xscale() == "log"
+    assert "f_n" in ax.get_xlabel()
+
+
+def _ratio_axes(key, table, solver, refused: bool, match: str):
+    """The axes of ratio figure ``key``, or None once a solver lacking the modes it needs was refused."""
+    draw = figures.FIGURES[key][1]
+    if refused:
+        with pytest.raises(figures.FigureDataError, match=match):
+            draw(table, solver)
+        return None
+    ax = draw(table, solver).axes[0]
+    _check_frequency_axis(ax)
+    assert ax.get_yscale() == "log"
+    return ax
+
+
+# -- figures 4 and 5 ------------------------------------------------------------------------
+@pytest.mark.parametrize("key, symbol", [("fig4", "$d/L$ = {:g}"), ("fig5", r"$\theta_0$ = {:g} rad")])
+def test_speed_sensitivity_lines_hold_relative_speed_error(tables, key, symbol):
+    table = tables[key]
+    fig = figures.FIGURES[key][1](table)
+    ax = fig.axes[0]
+    _check_frequency_axis(ax)
+    assert "S_{true}" in ax.get_ylabel() and "dimensionless" in ax.get_ylabel()
+    for solver in SOLVERS:
+        assert solver in ax.get_title()
+        for amplitude in GRIDS[key]["amplitudes"]:
+            x, y = _xy(_line(ax, f"{solver}, {symbol.format(amplitude)}"))
+            expected = []
+            for f in GRIDS[key]["frequencies"]:
+                (row,) = _rows(table, solver=solver, mode="unconstrained", amplitude=amplitude, frequency=f)
+                expected.append((row["est_speed"] - row["true_speed"]) / row["true_speed"])
+            np.testing.assert_allclose(x, GRIDS[key]["frequencies"], rtol=0)
+            np.testing.assert_allclose(y, expected, rtol=1e-12)
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert all(s in legend for s in SOLVERS)
+
+
+def test_fig4_reproduces_the_reference_lobe(tables):
+    """DESIGN section 4: (S_hat - S_true)/S_true = +3.08 at f_n = 1, d/L = 0.001 (gauss-newton)."""
+    ax = figures.draw_fig4(tables["fig4"], "gauss-newton").axes[0]
+    x, y = _xy(_line(ax, "gauss-newton, $d/L$ = 0.001"))
+    assert y[list(x).index(1.0)] == pytest.approx(3.08, abs=0.01)
+
+
+def test_overlay_restricted_to_one_solver(tables):
+    ax = figures.draw_fig5(tables["fig5"], solver="gauss-newton").axes[0]
+    assert {l.get_label().split(",")[0] for l in ax.lines if not l.get_label().startswith("_")} == {"gauss-newton"}
+
+
+def test_failed_rows_leave_a_gap(tables):
+    table = tables["fig4"].copy()
+    failed = (table["solver"] == "gauss-newton") & (table["frequency"] == 1.0) & (table["amplitude"] == 1e-3)
+    table.loc[failed, "success"] = False
+    table.loc[failed, "est_speed"] = 123.0  # a failed row's numbers must not enter the curve
+    x, y = _xy(_line(figures.draw_fig4(table).axes[0], "gauss-newton, $d/L$ = 0.001"))
+    assert list(x) == GRIDS["fig4"]["frequencies"]
+    assert np.isnan(y[1]) and np.all(np.isfinite(y[[0, 2]]))
+
+
+# -- figures 6 and 7 ------------------------------------------------------------------------
+def _floor(parameter, row):
+    """The floors stated in the figure: 1e-6 of the truth's scale, one microradian for angles."""
+    return {"range": 1e-6 * row["true_range"], "speed": 1e-6 * row["true_speed"]}.get(
+        parameter, math.degrees(1e-6))
+
+
+def _expected_ratio(table, solver, mode, f, amplitude, parameter):
+    (unc,) = _rows(table, solver=solver, mode="unconstrained", frequency=f, amplitude=amplitude)
+    (con,) = _rows(table, solver=solver, mode=mode, frequency=f, amplitude=amplitude)
+    if not (unc["success"] and con["success"]) or abs(unc[f"err_{parameter}"]) <= _floor(parameter, unc):
+        return math.nan
+    return abs(con[f"err_{parameter}"]) / abs(unc[f"err_{parameter}"])
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("key, scenario, mode", [("fig6a", "fig6", "equality"), ("fig6b", "fig6", "inequality"),
+                                                 ("fig7a", "fig7", "equality"), ("fig7b", "fig7", "inequality")])
+def test_error_ratio_lines(tables, solver, key, scenario, mode):
+    table = tables[scenario]
+    # scipy-lsq refuses speed bounds: its table has no constrained rows
+    ax = _ratio_axes(key, table, solver, refused=mode not in _modes_of(table, solver), match=mode)
+    if ax is None:
+        return
+    assert solver in ax.get_title() and mode in ax.get_title()
+    amplitude = GRIDS[scenario]["amplitudes"][0]
+    for p in PARAMS:
+        expected = [_expected_ratio(table, solver, mode, f, amplitude, p) for f in GRIDS[scenario]["frequencies"]]
+        label = p + (" (all masked)" if np.all(np.isnan(expected)) else "")
+        x, y = _xy(_line(ax, label))
+        np.testing.assert_allclose(x, GRIDS[scenario]["frequencies"], rtol=0)
+        np.testing.assert_allclose(y, expected, rtol=1e-12, equal_nan=True)
+    reference = _line(ax, "ratio 1 (no improvement)")
+    assert set(reference.get_ydata()) == {1.0}
+    assert "floor" in ax.get_legend().get_title().get_text()
+
+
+def test_broadside_bearing_ratio_is_masked(tables):
+    """The broadside geometry leaves the unconstrained bearing error at round-off: masked."""
+    table = tables["fig6"]
+    (unc,) = _rows(table, solver="gauss-newton", mode="unconstrained", frequency=1.0)
+    assert abs(unc["err_bearing"]) < math.degrees(1e-6)
+    ax = figures.draw_fig6a(table, "gauss-newton").axes[0]
+    _, y = _xy(_line(ax, "bearing (all masked)"))
+    assert np.all(np.isnan(y))
+
+
+def test_ratio_excludes_a_failed_pair(tables):
+    table = tables["fig6"].copy()
+    failed = (table["solver"] == "gauss-newton") & (table["mode"] == "equality") & (table["frequency"] == 3.0)
+    table.loc[failed, "success"] = False
+    ax = figures.draw_fig6a(table, "gauss-newton").axes[0]
+    x, y = _xy(_line(ax, "range"))
+    assert np.isnan(y[2]) and np.all(np.isfinite(y[:2]))
+
+
+# -- figures 8 and 9 ------------------------------------------------------------------------
+def _runs(table, solver, mode, f, column):
+    return [r[column] for r in _rows(table, solver=solver, mode=mode, frequency=f) if r["success"]]
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_fig8_mean_speed_and_band(tables, solver):
+    table = tables["fig8"]
+    ax = figures.draw_fig8(table, solver).axes[0]
+    _check_frequency_axis(ax)
+    assert "L/s" in ax.get_ylabel() and solver in ax.get_title()
+    freqs = GRIDS["fig8"]["frequencies"]
+    modes = [m for m in ("unconstrained", "equality", "inequality") if m in _modes_of(table, solver)]
+    assert [l.get_label() for l in ax.lines][:len(modes)] == modes
+    for mode in modes:
+        values = [_runs(table, solver, mode, f, "est_speed") for f in freqs]
+        mean = [np.mean(v) for v in values]
+        std = [np.std(v, ddof=1) for v in values]
+        x, y = _xy(_line(ax, mode))
+        np.testing.assert_allclose(x, freqs, rtol=0)
+        np.testing.assert_allclose(y, mean, rtol=1e-12)
+        (band,) = [c for c in ax.collections if c.get_label() == f"{mode}: mean ± 1 std"]
+        vertices = band.get_paths()[0].vertices
+        for f, m, s in zip(freqs, mean, std):
+            at_f = vertices[np.isclose(vertices[:, 0], f), 1]
+            assert np.any(np.isclose(at_f, m + s, rtol=1e-12)) and np.any(np.isclose(at_f, m - s, rtol=1e-12))
+    (true_line,) = [l for l in ax.lines if l.get_label().startswith("true speed")]
+    np.testing.assert_allclose(_xy(true_line)[1], 0.01, rtol=1e-12)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("key", ["fig9a", "fig9b"])
+def test_fig9_range_error_ratios(tables, solver, key):
+    table = tables["fig8"]
+    ax = _ratio_axes(key, table, solver, refused=_modes_of(table, solver) == {"unconstrained"},
+                     match="no constrained mode")
+    if ax is None:
+        return
+    freqs = GRIDS["fig8"]["frequencies"]
+    for mode, bounds in (("equality", (1, 1)), ("inequality", (0, 3))):
+        expected = []
+        for f in freqs:
+            pairs = [(u["err_range"], c["err_range"])
+                     for u in _rows(table, solver=solver, mode="unconstrained", frequency=f)
+                     for c in _rows(table, solver=solver, mode=mode, frequency=f)
+                     if u["run"] == c["run"] and u["success"] and c["success"]]
+            unc, con = np.array(pairs).T
+            if key == "fig9a":
+                expected.append(abs(np.mean(con)) / abs(np.mean(unc)))
+            else:
+                expected.append(np.var(con, ddof=1) / np.var(unc, ddof=1))
+        label = f"{mode}: $S_{{min}}/S_{{true}}$ = {bounds[0]:g}, $S_{{max}}/S_{{true}}$ = {bounds[1]:g}"
+        x, y = _xy(_line(ax, label))
+        np.testing.assert_allclose(x, freqs, rtol=0)
+        np.testing.assert_allclose(y, expected, rtol=1e-10)
+
+
+def test_fig9a_masks_a_vanishing_unconstrained_mean(tables):
+    table = tables["fig8"].copy()
+    unc = (table["solver"] == "gauss-newton") & (table["mode"] == "unconstrained") & (table["frequency"] == 0.5)
+    table.loc[unc, "err_range"] = [1e-7, -1e-7, 0.0]  # |mean| = 0 < 1e-6 R_true
+    ax = figures.draw_fig9a(table, "gauss-newton").axes[0]
+    y = [_xy(l)[1] for l in ax.lines if l.get_label().startswith("equality")][0]
+    assert np.isnan(y[0]) and np.isfinite(y[1])
+
+
+# -- hooks, arguments, saving ---------------------------------------------------------------
+@pytest.mark.parametrize("key", list(figures.FIGURES))
+def test_theory_overlay_and_given_axes(tables, key):
+    scenario, draw = figures.FIGURES[key]
+    fig = Figure()
+    left, right = fig.subplots(1, 2)
+    f, y = np.array([0.5, 1.0, 2.0]), np.array([1.0, 2.0, 1.5])
+    out = draw(tables[scenario], "gauss-newton", right, theory={"linearized bias": (f, y)})
+    assert out is fig and not left.lines and right.lines
+    line = _line(right, "theory: linearized bias")
+    assert line.get_linestyle() == "--" and line.get_color() == "k"
+    np.testing.assert_array_equal(_xy(line)[1], y)
+
+
+def test_per_solver_figure_needs_one_solver(tables):
+    if len(SOLVERS) < 2:
+        pytest.skip("only one solver importable")
+    with pytest.raises(ValueError, match="pick one"):
+        figures.draw_fig6a(tables["fig6"])
+
+
+def test_missing_mode_is_refused(tables):
+    table = tables["fig6"][tables["fig6"]["mode"] != "equality"]
+    with pytest.raises(figures.FigureDataError, match="equality"):
+        figures.draw_fig6a(table, "gauss-newton")
+
+
+def test_own_scenario_drawn_in_a_paper_layout(tables):
+    table = tables["fig6"].assign(scenario="my-distortion")
+    ax = figures.draw_fig6b(table, "gauss-newton").axes[0]
+    assert len(ax.lines) == 5
+
+
+def test_save_figures_writes_every_figure(tables, tmp_path):
+    table = pd.concat(tables.values(), ignore_index=True)
+    chosen = ["gauss-newton"]  # one solver keeps the rendering time down; naming is per solver anyway
+    paths = figures.save_figures(table, tmp_path / "figs", solvers=chosen)
+    per_solver = [k for k in figures.FIGURES if k not in figures.OVERLAY_FIGURES]
+    expected = {f"{k}.png" for k in figures.OVERLAY_FIGURES} | {f"{k}_{s}.png" for k in per_solver for s in chosen}
+    assert {p.name for p in paths} == expected
+    for path in paths:
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        pixels = mpimg.imread(path)
+        assert pixels.shape[0] > 100 and pixels.std() > 0.01  # not a blank canvas
+
+
+def test_save_figures_formats_and_selection(tables, tmp_path):
+    paths = figures.save_figures(tables["fig6"], tmp_path, solvers=["gauss-newton"], fmt="svg")
+    assert sorted(p.name for p in paths) == ["fig6a_gauss-newton.svg", "fig6b_gauss-newton.svg"]
+    assert all(p.read_text().lstrip().startswith("<?xml") for p in paths)
+    with pytest.raises(ValueError, match="fmt"):
+        figures.save_figures(tables["fig6"], tmp_path, fmt="jpeg")
+
+
+def test_save_figures_skips_a_figure_without_its_mode(tables, tmp_path):
+    table = tables["fig6"][tables["fig6"]["mode"] != "inequality"]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        paths = figures.save_figures(table, tmp_path, solvers=["gauss-newton"])
+    assert [p.name for p in paths] == ["fig6a_gauss-newton.png"]
+    assert any("fig6b" in str(w.message) for w in caught)

@@ -1,0 +1,255 @@
+"""The sweep engine: task expansion, shared realizations, executors, the resumable store, failures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import constrained_tma as ctma
+from constrained_tma import harness, storage
+from constrained_tma.executors import DaskExecutor, ProcessExecutor, SerialExecutor, make_executor
+from constrained_tma.solvers import get_solver
+from constrained_tma.solvers.gauss_newton import GaussNewton
+
+FREQUENCIES = [0.5, 1.0, 2.0]
+
+
+def loadable(name: str) -> bool:
+    try:
+        get_solver(name)
+    except (ImportError, ValueError):
+        return False
+    return True
+
+
+# The paper's estimator and one constrained baseline: enough to cross modes with two solvers.
+SOLVERS = [name for name in ("gauss-newton", "scipy-slsqp") if loadable(name)]
+needs_two = pytest.mark.skipif(len(SOLVERS) < 2, reason="scipy-slsqp is not loadable here")
+
+
+def tiny(runs: int = 2, samples: int = 30, **sweep) -> ctma.Scenario:
+    """Figure 8's Monte Carlo set-up (noise, random phase, two constraint settings) on a tiny grid."""
+    data = ctma.load_scenario("fig8").to_dict()
+    data["sampling"]["samples"] = samples
+    data["sweep"].update(frequency=FREQUENCIES, runs=runs, **sweep)
+    return ctma.Scenario.from_dict(data, source="<tiny fig8>")
+
+
+def without_time(table: pd.DataFrame) -> pd.DataFrame:
+    """The table by key, without the one column that depends on the machine's load."""
+    return table.drop(columns="solve_time").sort_values(list(storage.KEY)).reset_index(drop=True)
+
+
+# -- expansion and realizations -------------------------------------------------------------
+def test_one_row_per_task_with_every_key_once():
+    scn = tiny(runs=2, amplitude=[1e-3, -1e-3])
+    table = harness.sweep(scn, SOLVERS)
+    expected = len(FREQUENCIES) * 2 * 2 * len(scn.mode_names) * len(SOLVERS)
+    assert len(table) == expected
+    assert not table.duplicated(list(storage.KEY)).any()
+    assert set(table["mode"]) == {"unconstrained", "equality", "inequality"}
+    assert list(table.columns[:len(storage.COLUMNS)]) == list(storage.COLUMNS)
+
+
+def test_rows_come_from_seedsequence_of_seed_and_run():
+    """Each row is the public API's solve of ``realize(f, a, SeedSequence([seed, run]))``."""
+    scn = tiny(runs=2, seed=7)
+    table = harness.sweep(scn, ["gauss-newton"])
+    for row in table.itertuples():
+        case = scn.realize(row.frequency, row.amplitude, seed=np.random.SeedSequence([7, row.run]))
+        res = ctma.solve(case.modes[row.mode], "gauss-newton")
+        np.testing.assert_array_equal([row.x_rx, row.x_ry, row.x_vx, row.x_vy], res.x)
+        np.testing.assert_array_equal([row.true_rx, row.true_ry, row.true_vx, row.true_vy], case.truth)
+        assert row.phase_deg == case.phase_deg and row.seed == 7
+        assert row.iterations == res.iterations and row.status == res.status.name
+        err = ctma.errors(res.x, case.truth, case.problem)
+        assert row.err_range == err["range"] and row.err_speed == err["speed"]
+
+
+@needs_two
+def test_modes_and_solvers_of_a_run_share_one_realization():
+    table = harness.sweep(tiny(runs=3), SOLVERS)
+    per_point = table.groupby(["frequency", "amplitude", "run"])
+    assert (per_point["phase_deg"].nunique() == 1).all()
+    # Runs differ in phase (random_phase) ...
+    assert table.groupby("run")["phase_deg"].first().nunique() == 3
+    # ... and one run shares its phase across frequencies (the seed is keyed by run only).
+    assert (table.groupby("run")["phase_deg"].nunique() == 1).all()
+    bounded = table[table["mode"] == "equality"]
+    np.testing.assert_allclose(bounded["speed_min"], 0.01)
+    np.testing.assert_allclose(bounded["speed_max"], 0.01)
+    assert table.loc[table["mode"] == "unconstrained", "speed_min"].isna().all()
+
+
+def test_solver_that_refuses_bounds_gets_no_constrained_tasks():
+    if not loadable("scipy-lsq"):
+        pytest.skip("scipy-lsq is not loadable here")
+    scn = tiny(runs=1)
+    refused = harness.unsupported(scn, ["gauss-newton", "scipy-lsq"])
+    assert set(refused) == {("scipy-lsq", "equality"), ("scipy-lsq", "inequality")}
+    table = harness.sweep(scn, ["gauss-newton", "scipy-lsq"])
+    assert set(table.loc[table["solver"] == "scipy-lsq", "mode"]) == {"unconstrained"}
+    assert len(table) == len(FREQUENCIES) * (3 + 1)
+
+
+def test_unknown_solver_and_option_are_refused_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="unknown solver 'nope'"):
+        harness.sweep(tiny(), ["nope"], out=tmp_path / "t.parquet")
+    with pytest.raises(ValueError, match="no option 'bogus'"):
+        harness.sweep(tiny(), ["gauss-newton"], options={"gauss-newton": {"bogus": 1}})
+    assert not (tmp_path / "t.parquet.parts").exists()
+
+
+# -- executors ------------------------------------------------------------------------------
+@needs_two
+def test_serial_pool_and_dask_give_identical_tables():
+    pytest.importorskip("distributed")
+    scn = tiny(runs=2)
+    serial = harness.sweep(scn, SOLVERS, executor=SerialExecutor())
+    with ProcessExecutor(2) as pool:
+        # Batches of one realization and of the default size: batching must not reach the rows.
+        pooled = harness.sweep(scn, SOLVERS, executor=pool, batch=1)
+        pooled_again = harness.sweep(scn, SOLVERS, executor=pool)  # the same workers, reused
+    with DaskExecutor("local", workers=2, processes=False) as dask:
+        distributed = harness.sweep(scn, SOLVERS, executor=dask, batch=2)
+    expected = without_time(serial)
+    for table in (pooled, pooled_again, distributed):
+        pd.testing.assert_frame_equal(without_time(table), expected, check_exact=True)
+
+
+def test_unreachable_dask_scheduler_is_a_clear_error(closed_port):
+    pytest.importorskip("distributed")
+    from constrained_tma.executors import ExecutorError
+
+    with pytest.raises(ExecutorError, match="cannot reach the Dask scheduler"):
+        make_executor(dask=f"tcp://127.0.0.1:{closed_port}", timeout=0.5)
+
+
+def test_one_worker_runs_in_process():
+    assert isinstance(make_executor(workers=1), SerialExecutor)
+    with pytest.raises(ValueError, match="positive integer"):
+        make_executor(workers=0)
+
+
+# -- the store ------------------------------------------------------------------------------
+def test_rerun_skips_finished_tasks_and_adds_a_new_solver(tmp_path):
+    out = tmp_path / "fig8.parquet"
+    scn = tiny(runs=1)
+    first = harness.sweep(scn, ["gauss-newton"], out=out, batch=1)
+    parts = sorted((tmp_path / "fig8.parquet.parts").glob("part-*.parquet"))
+    assert len(parts) == len(FREQUENCIES)  # one part per finished batch
+    again = harness.sweep(scn, ["gauss-newton"], out=out)
+    assert sorted((tmp_path / "fig8.parquet.parts").glob("part-*.parquet")) == parts  # nothing re-solved
+    pd.testing.assert_frame_equal(again, first, check_exact=True)
+    pd.testing.assert_frame_equal(storage.read_table(out), first, check_exact=True)
+    if len(SOLVERS) > 1:
+        both = harness.sweep(scn, SOLVERS, out=out)
+        assert set(both["solver"]) == set(SOLVERS)
+        pd.testing.assert_frame_equal(both[both["solver"] == "gauss-newton"].reset_index(drop=True), first,
+                                      check_exact=True)
+        assert len(storage.read_table(out)) == len(both)
+
+
+def test_changed_scenario_under_the_same_output_is_refused(tmp_path):
+    out = tmp_path / "t.parquet"
+    harness.sweep(tiny(samples=30), ["gauss-newton"], out=out)
+    with pytest.raises(storage.StoreError, match=r"different set-up \(scenario\.sampling\.samples: 30 -> 31\)"):
+        harness.sweep(tiny(samples=31), ["gauss-newton"], out=out)
+    with pytest.raises(storage.StoreError, match="options"):
+        harness.sweep(tiny(samples=30), ["gauss-newton"], out=out, options={"gauss-newton": {"max_iterations": 9}})
+
+
+def test_csv_table_round_trips_every_float_bit(tmp_path):
+    scn = tiny(runs=1)
+    from_parquet = harness.sweep(scn, ["gauss-newton"], out=tmp_path / "t.parquet")
+    harness.sweep(scn, ["gauss-newton"], out=tmp_path / "t.csv")
+    pd.testing.assert_frame_equal(without_time(storage.read_table(tmp_path / "t.csv")),
+                                  without_time(from_parquet), check_exact=True)
+
+
+def test_leftover_temporary_part_is_ignored_and_removed(tmp_path):
+    out = tmp_path / "t.parquet"
+    scn = tiny(runs=1)
+    harness.sweep(scn, ["gauss-newton"], out=out, batch=1)
+    parts_dir = tmp_path / "t.parquet.parts"
+    first = sorted(parts_dir.glob("part-*.parquet"))[0]
+    first.unlink()  # as if killed before this part was renamed into place ...
+    (parts_dir / "part-00000000000000000001-1.parquet.1.tmp").write_bytes(b"half a file")  # ... mid-write
+    table = harness.sweep(scn, ["gauss-newton"], out=out)
+    assert len(table) == len(FREQUENCIES) * 3 and not table.duplicated(list(storage.KEY)).any()
+    assert not list(parts_dir.glob("*.tmp"))
+
+
+def test_a_second_writer_is_refused(tmp_path):
+    pytest.importorskip("fcntl")
+    store = storage.TableStore(tmp_path / "t.parquet", {"scenario": {}})
+    with store, pytest.raises(storage.StoreError, match="another sweep"):
+        with storage.TableStore(tmp_path / "t.parquet", {"scenario": {}}):
+            pass
+
+
+def test_output_needs_a_table_suffix(tmp_path):
+    with pytest.raises(storage.StoreError, match=r"\.parquet or \.csv"):
+        harness.sweep(tiny(), ["gauss-newton"], out=tmp_path / "t.txt")
+
+
+# -- failures -------------------------------------------------------------------------------
+def test_solver_raising_inside_run_gives_failed_rows_and_the_sweep_completes(monkeypatch):
+    original = GaussNewton.run
+
+    def run(self, problem, x0, options):
+        if problem.is_bounded:
+            raise RuntimeError("boom in the bounded solve")
+        return original(self, problem, x0, options)
+
+    monkeypatch.setattr(GaussNewton, "run", run)
+    table = harness.sweep(tiny(runs=1), ["gauss-newton"])
+    bounded = table[table["mode"] != "unconstrained"]
+    assert len(table) == len(FREQUENCIES) * 3
+    assert not bounded["success"].any() and (bounded["status"] == "SOLVER_ERROR").all()
+    assert bounded["message"].str.contains("RuntimeError: boom in the bounded solve").all()
+    assert table.loc[table["mode"] == "unconstrained", "success"].all()
+
+
+def test_exception_past_the_front_door_gives_failed_rows_with_nan_estimates(monkeypatch):
+    real_solve = harness.solve
+
+    def solve(problem, solver, **options):
+        if problem.speed_bounds == (0.0, 0.03):
+            raise MemoryError("out of memory in the inequality solve")
+        return real_solve(problem, solver, **options)
+
+    monkeypatch.setattr(harness, "solve", solve)
+    table = harness.sweep(tiny(runs=1), ["gauss-newton"])
+    failed = table[table["mode"] == "inequality"]
+    assert len(table) == len(FREQUENCIES) * 3 and not failed["success"].any()
+    assert failed["message"].str.startswith("MemoryError: out of memory").all()
+    assert failed[["x_rx", "est_range", "err_range", "cost"]].isna().all().all()
+    assert failed["true_range"].notna().all()
+    others = table[table["mode"] != "inequality"]
+    assert (others["status"] != "SOLVER_ERROR").all() and others[["x_rx", "cost"]].notna().all().all()
+
+
+# -- helpers --------------------------------------------------------------------------------
+def test_coarsen_keeps_the_range_and_limits_runs():
+    coarse = harness.coarsen(ctma.load_scenario("fig8"), frequencies=9, runs=5)
+    assert len(coarse.frequencies) == 9 and coarse.sweep["runs"] == 5
+    assert coarse.frequencies[0] == pytest.approx(0.1) and coarse.frequencies[-1] == pytest.approx(10.0)
+    assert np.allclose(np.diff(np.log(coarse.frequencies)), np.log(100.0) / 8)
+
+
+def test_time_shares_sum_to_one():
+    table = pd.DataFrame({"solver": ["a", "b", "a"], "solve_time": [1.0, 2.0, 1.0]})
+    shares = harness.time_shares(table)
+    assert shares.loc["a", "share"] == pytest.approx(0.5) and shares["share"].sum() == pytest.approx(1.0)
+
+
+@pytest.fixture
+def closed_port() -> int:
+    """A localhost TCP port nobody listens on (bound, then released)."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
