@@ -7,6 +7,8 @@ the constrained optimum is not the truth.
 
 from __future__ import annotations
 
+import numpy as np
+
 import constrained_tma as ctma
 
 # Geometries beyond the paper's figure 3: off-broadside bearings, crossing and closing
@@ -19,7 +21,12 @@ STRAIGHT = {
     "closing": dict(range=60.0, bearing_deg=135.0, speed=0.015, course_deg=315.0, heading=45.0, samples=40, interval=10.0),
     "port-side": dict(range=40.0, bearing_deg=330.0, speed=0.015, course_deg=90.0, heading=0.0, samples=50, interval=8.0),
     "short-range": dict(range=20.0, bearing_deg=80.0, speed=0.012, course_deg=180.0, heading=350.0, samples=30, interval=10.0),
+    "forward-60": dict(range=80.0, bearing_deg=60.0, speed=0.01, course_deg=45.0, heading=45.0, samples=100, interval=6.0),
 }
+
+# Speed-bound settings for the straight-array cases, as multiples of the true speed.
+BOUNDS = {"equality": (1.0, 1.0), "inequality": (0.0, 3.0), "upper": (0.0, 1.0), "lower": (1.0, 3.0),
+          "band": (0.5, 2.0)}
 
 # Relative accuracy of the noise-free straight-array recovery (issue: 1e-6 in position and velocity).
 RECOVERY_RTOL = 1e-6
@@ -42,3 +49,26 @@ def figure_scenario(model: str, amplitude: float) -> ctma.Scenario:
     data = ctma.load_scenario("fig6").to_dict()
     data["perturbation"] = {**data["perturbation"], "model": model, "amplitude": amplitude}
     return ctma.Scenario.from_dict(data, source=f"<fig6 {model} {amplitude}>")
+
+
+def straight_problems(name: str):
+    """The case and its Problem per mode: unconstrained and each of BOUNDS about the true speed."""
+    case = straight_scenario(name).realize()
+    speed = case.problem.speed(case.truth)
+    problems = {"unconstrained": case.problem}
+    problems.update({mode: case.problem.with_speed_bounds(lo * speed, hi * speed) for mode, (lo, hi) in BOUNDS.items()})
+    return case, problems
+
+
+def near(truth) -> np.ndarray:
+    """A start off the truth: position 2% out, velocity turned 20 deg and 20% fast."""
+    c, s = np.cos(np.radians(20.0)), np.sin(np.radians(20.0))
+    v = 1.2 * np.array([c * truth[2] + s * truth[3], -s * truth[2] + c * truth[3]])
+    return np.concatenate([1.02 * np.asarray(truth[:2]), v])
+
+
+def recovered(x, truth, rtol: float = RECOVERY_RTOL) -> bool:
+    """Position and velocity each within ``rtol`` of the truth, relative to their own norms."""
+    x, truth = np.asarray(x), np.asarray(truth)
+    return bool(np.linalg.norm(x[:2] - truth[:2]) <= rtol * np.linalg.norm(truth[:2])
+                and np.linalg.norm(x[2:] - truth[2:]) <= rtol * np.linalg.norm(truth[2:]))

@@ -1,5 +1,6 @@
-"""The scipy baselines (``scipy-lsq``, ``scipy-slsqp``) and, on the shared straight-array
-catalogue, the truth recovery of every solver of this family (``ipopt`` skipped without casadi)."""
+"""The scipy baselines (``scipy-lsq``, ``scipy-slsqp``) and ipopt: the non-default option
+variants on the shared straight-array catalogue (the defaults of every solver are held to the
+catalogue in tests/test_solver_contract.py), fig6 agreement, and family-specific checks."""
 
 from __future__ import annotations
 
@@ -7,36 +8,24 @@ import importlib.util
 
 import numpy as np
 import pytest
-from catalogue import RECOVERY_RTOL, STRAIGHT, straight_scenario
+from catalogue import STRAIGHT, near, recovered, straight_problems
 
 import constrained_tma as ctma
 
 HAS_CASADI = importlib.util.find_spec("casadi") is not None
 NEEDS_CASADI = pytest.mark.skipif(not HAS_CASADI, reason="solver 'ipopt' needs the optional package casadi")
 
-# The shared catalogue, plus the paper's geometry seen at bearing 60 deg, forward of broadside.
-CASES = {name: (name, {}) for name in STRAIGHT}
-CASES["forward-60"] = ("paper-fig3", {"bearing_deg": 60.0})
-
-SOLVERS = {  # id -> (solver, options)
-    "lsq-trf": ("scipy-lsq", {"method": "trf"}),
+SOLVERS = {  # id -> (solver, options): the variants beyond each solver's defaults
     "lsq-lm": ("scipy-lsq", {"method": "lm"}),
     "lsq-dogbox": ("scipy-lsq", {"method": "dogbox"}),
-    "slsqp": ("scipy-slsqp", {}),
-    "ipopt-exact": ("ipopt", {"hessian": "exact"}),
     "ipopt-gn": ("ipopt", {"hessian": "gauss-newton"}),
 }
 
-# Known failures (strict: a change of behaviour shows up).
-# ipopt's exact Hessian is indefinite at the fix, and its inertia-corrected first steps cross
-# the array axis to the mirror solution (zero residual too). With the Gauss-Newton Hessian,
+# Known failures (strict: a change of behaviour shows up). With the Gauss-Newton Hessian,
 # IPOPT's non-monotone filter line search accepts cost increases and ends at a stationary
 # point at infinity (range ~1e17 L), which it reports as Solve_Succeeded.
 KNOWN = {
-    ("ipopt-exact", "short-range", "unconstrained"): "ipopt jumps to the mirror solution",
-    ("ipopt-exact", "short-range", "inequality"): "ipopt jumps to the mirror solution",
     ("ipopt-gn", "port-side", "inequality"): "ipopt runs off to a stationary point at infinity",
-    ("ipopt-exact", "forward-quarter", "equality"): "ipopt jumps to the mirror solution (from near())",
 }
 
 # Tolerances: truth recovery is the catalogue's RECOVERY_RTOL (1e-6), in position and in
@@ -52,35 +41,13 @@ def catalogue(*modes: str) -> list:
         for solver_id, (solver, options) in SOLVERS.items():
             if solver == "scipy-lsq" and mode != "unconstrained":
                 continue
-            for case in CASES:
+            for case in STRAIGHT:
                 marks = [NEEDS_CASADI] if solver == "ipopt" else []
                 if (solver_id, case, mode) in KNOWN:
                     marks.append(pytest.mark.xfail(reason=KNOWN[solver_id, case, mode], strict=True))
                 params.append(pytest.param(solver, options, case, mode, marks=marks,
                                            id=f"{solver_id}-{case}-{mode}"))
     return params
-
-
-def realize(case: str):
-    """The case and its problem per mode: fig6's settings, S fixed at S_true, S in [0, 3 S_true]."""
-    base, overrides = CASES[case]
-    case = straight_scenario(base, **overrides).realize()
-    speed = case.problem.speed(case.truth)
-    return case, {"unconstrained": case.problem,
-                  "equality": case.problem.with_speed_bounds(speed, speed),
-                  "inequality": case.problem.with_speed_bounds(0.0, 3.0 * speed)}
-
-
-def recovered(x, truth) -> bool:
-    return bool(np.linalg.norm(x[:2] - truth[:2]) <= RECOVERY_RTOL * np.linalg.norm(truth[:2])
-                and np.linalg.norm(x[2:] - truth[2:]) <= RECOVERY_RTOL * np.linalg.norm(truth[2:]))
-
-
-def near(truth) -> np.ndarray:
-    """A start off the truth: position 2% out, velocity turned 20 deg and 20% fast."""
-    c, s = np.cos(np.radians(20.0)), np.sin(np.radians(20.0))
-    v = 1.2 * np.array([c * truth[2] + s * truth[3], -s * truth[2] + c * truth[3]])
-    return np.concatenate([1.02 * truth[:2], v])
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +58,7 @@ def fig6():
 # -- accuracy -------------------------------------------------------------------------------
 @pytest.mark.parametrize("solver, options, case, mode", catalogue("unconstrained", "inequality"))
 def test_recovers_truth_from_initial_fix(solver, options, case, mode):
-    truth_case, problems = realize(case)
+    truth_case, problems = straight_problems(case)
     res = ctma.solve(problems[mode], solver, **options)
     assert res.success, res.message
     assert recovered(res.x, truth_case.truth)
@@ -103,7 +70,7 @@ def test_recovers_truth_with_speed_fixed(solver, options, case, mode):
     # straight-array problem has other local minima (e.g. course 255 instead of 45 at
     # "forward-60", cost 0.68) that the zero-velocity start reaches for some geometries,
     # with every constrained solver here and with gauss-newton.
-    truth_case, problems = realize(case)
+    truth_case, problems = straight_problems(case)
     res = ctma.solve(problems[mode], solver, x0=near(truth_case.truth), **options)
     assert res.success, res.message
     assert recovered(res.x, truth_case.truth)
@@ -131,17 +98,9 @@ def test_ipopt_and_slsqp_agree_on_fig6(frequency, mode):
 
 
 # -- contract -------------------------------------------------------------------------------
-@pytest.mark.parametrize("method", ["trf", "lm", "dogbox"])
+@pytest.mark.parametrize("method", ["lm", "dogbox"])   # trf, the default: the contract tests
 def test_lsq_max_iterations_one(fig6, method):
     res = ctma.solve(fig6.problem, "scipy-lsq", max_iterations=1, method=method)
-    assert not res.success
-    assert res.status is ctma.Status.MAX_ITERATIONS
-    assert res.iterations == 1
-
-
-@pytest.mark.parametrize("mode", ["unconstrained", "equality", "inequality"])
-def test_slsqp_max_iterations_one(fig6, mode):
-    res = ctma.solve(fig6.modes[mode], "scipy-slsqp", max_iterations=1)
     assert not res.success
     assert res.status is ctma.Status.MAX_ITERATIONS
     assert res.iterations == 1
@@ -156,12 +115,6 @@ def test_slsqp_max_iterations_one(fig6, mode):
 def test_bad_options_raise(fig6, solver, options):
     with pytest.raises(ValueError):
         ctma.solve(fig6.problem, solver, **options)
-
-
-@pytest.mark.parametrize("mode", ["equality", "inequality"])
-def test_lsq_refuses_speed_bounds(fig6, mode):
-    with pytest.raises(ValueError, match="doesn't support speed bounds"):
-        ctma.solve(fig6.modes[mode], "scipy-lsq")
 
 
 @pytest.mark.parametrize("solver, mode", [("scipy-lsq", "unconstrained"), ("scipy-slsqp", "unconstrained"),

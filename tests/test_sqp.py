@@ -7,7 +7,7 @@ from functools import lru_cache
 
 import numpy as np
 import pytest
-from catalogue import RECOVERY_RTOL, STRAIGHT, straight_scenario
+from catalogue import RECOVERY_RTOL, straight_problems
 from scipy.optimize import least_squares, minimize_scalar
 
 qpsolvers = pytest.importorskip("qpsolvers", reason="sqp-box needs the optional package qpsolvers")
@@ -26,31 +26,7 @@ STEP_RTOL = 1e-8           # native against cvxpy cone step, of max(1, |w|)
 MULTIPLIER_RTOL = 1e-6     # their bound multipliers (an interior point's duals are a
                            # little less accurate than its primal step)
 
-# Speed bounds as multiples of the true speed: fig6's two settings, the truth on the upper or
-# the lower bound, and a band about it.
-BOUNDS = {"equality": (1.0, 1.0), "inequality": (0.0, 3.0), "upper": (0.0, 1.0), "lower": (1.0, 3.0),
-          "band": (0.5, 2.0)}
 FIG6_FREQUENCIES = [0.25, 1.0, 2.0, 8.0]
-
-
-def off_truth(problem: ctma.Problem, truth: np.ndarray) -> np.ndarray:
-    """The initial fix's position with the true velocity turned 30 degrees."""
-    c, s = np.cos(np.radians(30.0)), np.sin(np.radians(30.0))
-    return np.r_[problem.x0[:2], c * truth[2] + s * truth[3], -s * truth[2] + c * truth[3]]
-
-
-# The shared catalogue, plus the paper's geometry seen at bearing 60 deg, forward of broadside.
-CASES = {name: (name, {}) for name in STRAIGHT}
-CASES["forward-60"] = ("paper-fig3", {"bearing_deg": 60.0})
-
-
-def straight_problems(name: str):
-    base, overrides = CASES[name]
-    case = straight_scenario(base, **overrides).realize()
-    speed = case.problem.speed(case.truth)
-    problems = {"unconstrained": case.problem}
-    problems.update({mode: case.problem.with_speed_bounds(lo * speed, hi * speed) for mode, (lo, hi) in BOUNDS.items()})
-    return case, problems
 
 
 @lru_cache(maxsize=None)
@@ -101,25 +77,7 @@ def fig6_reference(frequency: float, mode: str) -> float:
     return course_scan(problem, hi)
 
 
-# -- accuracy ------------------------------------------------------------------------------
-@pytest.mark.parametrize("mode", ["unconstrained", *BOUNDS])
-@pytest.mark.parametrize("case", list(CASES))
-@pytest.mark.parametrize("solver", SOLVERS)
-def test_recovers_truth_on_straight_array(solver, case, mode):
-    truth_case, problems = straight_problems(case)
-    truth = truth_case.truth
-    # A lower bound S_min > 0 gives the problem other local minima, which the zero-velocity
-    # start reaches for some geometries (forward-quarter with S_min = S_true: cost 80.5;
-    # forward-60 with S_min = S_true / 2: cost 0.35; gauss-newton and scipy-slsqp too), so
-    # those modes start off the truth instead.
-    lower_bound = BOUNDS.get(mode, (0.0, 0.0))[0] > 0.0
-    start = {"x0": off_truth(problems[mode], truth)} if lower_bound else {}
-    res = ctma.solve(problems[mode], solver, **start)
-    assert res.success, res.message
-    assert np.linalg.norm(res.x[:2] - truth[:2]) <= RECOVERY_RTOL * np.linalg.norm(truth[:2])
-    assert np.linalg.norm(res.x[2:] - truth[2:]) <= RECOVERY_RTOL * np.linalg.norm(truth[2:])
-
-
+# -- accuracy (truth recovery on the shared catalogue: tests/test_solver_contract.py) ---------
 @pytest.mark.parametrize("via", ["native", "cvxpy"])
 def test_soc_recovers_truth_on_its_cone(via):
     # The truth on the cone S = S_max with a zero multiplier: the interior point's degenerate case.
@@ -265,16 +223,7 @@ def test_least_violation_of_an_infeasible_cone_step():
     assert relaxed.solved
 
 
-# -- contract ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("mode", ["unconstrained", "equality", "inequality"])
-@pytest.mark.parametrize("solver", SOLVERS)
-def test_max_iterations_one(solver, mode):
-    res = ctma.solve(fig6(1.0).modes[mode], solver, max_iterations=1)
-    assert not res.success
-    assert res.status is ctma.Status.MAX_ITERATIONS
-    assert res.iterations == 1
-
-
+# -- contract (max_iterations=1 and unknown options: tests/test_solver_contract.py) --------------
 @pytest.mark.parametrize("solver, options", [
     ("sqp-box", {"bogus": 1}), ("sqp-soc", {"bogus": 1}), ("sqp-box", {"qp_solver": "no-such-qp"}),
     ("sqp-box", {"via": "cvxpy"}), ("sqp-soc", {"qp_solver": "osqp"}), ("sqp-soc", {"via": "mosek"}),
