@@ -320,8 +320,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_executor_arguments(p)
     p.set_defaults(handler=cmd_sweep)
 
-    p = sub.add_parser("figure", help="draw one of the paper's figures (fig4 ... fig9b)")
-    p.add_argument("name", help="figure name: fig4, fig5, fig6a, fig6b, fig7a, fig7b, fig8, fig9a, fig9b")
+    p = sub.add_parser("figure", help="draw one of the paper's figures (fig4 ... fig9b) or the efficiency plot")
+    p.add_argument("name", help="figure name: fig4, fig5, fig6a, fig6b, fig7a, fig7b, fig8, fig9a, fig9b, efficiency")
     p.add_argument("--from", dest="table", metavar="TABLE",
                    help="sweep table to draw from (default: run the figure's scenario now)")
     _add_solver_argument(p, f"solver to show (default {DEFAULT_SOLVER} when sweeping now)")

@@ -1,8 +1,12 @@
 """The comparison report (report.md): environment, per-scenario solver tables, figure links.
 
 Statistics come from the long sweep table (one row per scenario, solver, mode, frequency,
-amplitude and run). Failed rows (``success`` False) count towards the success rate and are
-listed by status; every other statistic is over the successful rows only.
+amplitude, noise level and run). Failed rows (``success`` False) count towards the success rate
+and are listed by status; every other statistic is over the successful rows only.
+
+For a scenario without mismodelling (perturbation model ``"none"``, e.g. the built-in ``crlb``)
+the report adds the efficiency of each solver and mode against the Cramer-Rao bound per noise
+level (:func:`constrained_tma.theory.efficiency`), with the bounds themselves.
 """
 
 from __future__ import annotations
@@ -17,12 +21,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from . import theory
 from .figures import FIGURES
 from .metrics import PARAMETERS
-from .scenario import UNCONSTRAINED
+from .scenario import UNCONSTRAINED, Scenario
 
 __all__ = ["TIME_SHIFT_MS", "COST_GAP_TOL", "COST_FLOOR", "shifted_geometric_mean", "cost_gaps", "summarize",
-           "failures", "markdown_table", "environment", "write_report"]
+           "failures", "markdown_table", "efficiency_tables", "environment", "write_report"]
 
 # Shift of the geometric mean of solve times (Mittelmann's benchmarks use one): it keeps the
 # sub-millisecond solves from dominating the mean through their logarithms.
@@ -36,6 +41,7 @@ UNITS = {"range": "L", "bearing": "deg", "speed": "L/s", "course": "deg"}
 TASK_KEYS = ("scenario", "mode", "frequency", "amplitude", "run")
 LIBRARIES = ("numpy", "scipy", "casadi", "qpsolvers", "clarabel", "cvxpy", "matplotlib", "pandas")
 MISSING = "n/a"
+NO_BOUND = "-"  # an efficiency whose bound is zero (the speed under the speed-fixed bound)
 
 
 def shifted_geometric_mean(values, shift: float) -> float:
@@ -103,9 +109,9 @@ def failures(table: pd.DataFrame) -> pd.DataFrame:
     return counts.rename("rows").reset_index()
 
 
-def _cell(value) -> str:
+def _cell(value, missing: str = MISSING) -> str:
     if value is None or (isinstance(value, float) and np.isnan(value)):
-        return MISSING
+        return missing
     if isinstance(value, (bool, np.bool_)):
         return "yes" if value else "no"
     if isinstance(value, (int, np.integer)):
@@ -115,15 +121,15 @@ def _cell(value) -> str:
     return str(value).replace("|", "\\|")
 
 
-def markdown_table(frame: pd.DataFrame) -> str:
+def markdown_table(frame: pd.DataFrame, missing: str = MISSING) -> str:
     """A GitHub-flavoured markdown table: text left-aligned, numbers right-aligned, 4 significant
-    digits, NaN as ``n/a`` (no ``tabulate`` needed)."""
+    digits, NaN as ``missing`` (default ``n/a``; no ``tabulate`` needed)."""
     numeric = [pd.api.types.is_numeric_dtype(frame[c]) and not pd.api.types.is_bool_dtype(frame[c])
                for c in frame.columns]
     lines = ["| " + " | ".join(str(c).replace("|", "\\|") for c in frame.columns) + " |",
              "|" + "|".join("---:" if n else ":---" for n in numeric) + "|"]
     for row in frame.itertuples(index=False):
-        lines.append("| " + " | ".join(_cell(v) for v in row) + " |")
+        lines.append("| " + " | ".join(_cell(v, missing) for v in row) + " |")
     return "\n".join(lines)
 
 
@@ -178,7 +184,56 @@ def _grid_text(values) -> str:
     return f"{len(values)} ({values[0]:g} .. {values[-1]:g})" if len(values) > 1 else f"{values[0]:g}"
 
 
-def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path) -> list[str]:
+def efficiency_tables(table: pd.DataFrame, scenario: Scenario) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The report's efficiency table (RMSE / Cramer-Rao std per solver, mode, noise level and
+    parameter, :func:`constrained_tma.theory.efficiency`) and the bounds it divides by."""
+    eff = theory.efficiency(table, scenario)
+    if eff.empty:
+        return eff, eff
+    shown = eff.rename(columns={"delay_std_s": "delay std (s)", "mirrors": "mirrors left out"})
+    columns = ["solver", "mode", "bound", "delay std (s)", "runs", "mirrors left out", *PARAMETERS,
+               theory.SPEED_SECOND_ORDER]
+    stds = theory.crlb_std_table(scenario, sorted(eff["delay_std_s"].unique())).reset_index()
+    stds = stds.rename(columns={"delay_std_s": "delay std (s)", theory.SPEED_SECOND_ORDER: "speed RMSE, 2nd order (L/s)",
+                                **{p: f"{p} ({UNITS[p]})" for p in PARAMETERS}})
+    return shown[columns], stds
+
+
+EFFICIENCY_NOTES = [
+    "- efficiency: Monte Carlo RMSE (successful rows, mirror solutions left out) over the Cramér-Rao std "
+    "at the truth, for the row's noise level; the equality mode (S_min = S_max = S_true) against the "
+    "speed-fixed bound (Stoica and Ng 1998), the unconstrained and inequality modes against the "
+    "unconstrained bound (a bound inactive at the truth changes nothing asymptotically). 1: efficient; "
+    f"`{NO_BOUND}`: the speed under the speed-fixed bound (zero error, zero bound).",
+    "- the stds are first order (`polar_std`): the speed's std misses the course spread, which adds about "
+    "S s_c²/2 (s_c the course std in rad) to |v_hat| at second order, so the first-order speed efficiency "
+    f"grows with the noise; `{theory.SPEED_SECOND_ORDER}` divides the speed RMSE by the second-order "
+    "prediction sqrt(s_S² + 3 (S s_c²/2)²) instead. Below 1 the first-order bound no longer describes the "
+    "estimator (outside the linear regime, e.g. the equality estimate on the curved speed circle), "
+    "not an estimator better than efficient.",
+]
+
+
+def _efficiency_section(table: pd.DataFrame, scenario: Scenario) -> list[str]:
+    eff, stds = efficiency_tables(table, scenario)
+    if eff.empty:
+        return []
+    return ["### Efficiency against the Cramér-Rao bound", "", *EFFICIENCY_NOTES, "",
+            markdown_table(eff, missing=NO_BOUND), "", "Cramér-Rao standard deviations at the truth:", "",
+            markdown_table(stds), ""]
+
+
+def _report_scenario(name: str, table: pd.DataFrame, scenarios: dict) -> Scenario | None:
+    """The scenario of an efficiency section: ``scenarios[name]``, else the built-in of that name if
+    it describes the table; only a straight array (perturbation model ``"none"``) qualifies."""
+    scenario = scenarios.get(name) or theory.builtin(name)
+    if scenario is None or scenario.perturbation["model"] != "none":
+        return None
+    return scenario if name in scenarios or theory.describes(scenario, table) else None
+
+
+def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path,
+                      scenario: Scenario | None = None) -> list[str]:
     summary = summarize(table)
     failed = failures(table)
     split = summary.columns.get_loc(f"RMS {PARAMETERS[0]} ({UNITS[PARAMETERS[0]]})")
@@ -195,14 +250,19 @@ def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path) ->
         lines += ["Failures by status:", "", markdown_table(failed), ""]
     lines += ["### Reliability and effort (successful rows)", "", markdown_table(summary[reliability]), "",
               "### Accuracy (successful rows)", "", markdown_table(summary[accuracy]), ""]
+    if scenario is not None:
+        lines += _efficiency_section(table, scenario)
     if figures:
         lines += ["### Figures", "", *_figure_links(figures, out_dir), ""]
     return lines
 
 
-def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=()) -> Path:
+def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
+                 scenarios: dict[str, Scenario] | None = None) -> Path:
     """Write ``out_dir/report.md`` for the sweep tables keyed by scenario name; link the figures
-    (paths made relative to ``out_dir``). Returns the report's path."""
+    (paths made relative to ``out_dir``). A table of a straight-array scenario gets an efficiency
+    section, its bounds computed from ``scenarios[name]`` (default: the built-in scenario of that
+    name, if it describes the table). Returns the report's path."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     env = environment()
@@ -223,7 +283,8 @@ def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=()) -> P
              "- max violation: largest speed-bound violation in L/s (0 for the unconstrained mode).", ""]
     groups = _figure_groups(figure_paths)
     for name, table in tables.items():
-        lines += _scenario_section(name, table, groups.pop(name, []), out_dir)
+        lines += _scenario_section(name, table, groups.pop(name, []), out_dir,
+                                   _report_scenario(name, table, scenarios or {}))
     leftover = [item for items in groups.values() for item in items]
     if leftover:
         lines += ["## Other figures", "", *_figure_links(leftover, out_dir), ""]

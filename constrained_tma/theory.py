@@ -64,9 +64,11 @@ def describes(scenario: Scenario, table: pd.DataFrame) -> bool:
     A cheap guard for theory drawn beside a table by scenario name; it cannot see a changed
     sampling or perturbation model, for which the caller passes the scenario itself.
     """
-    truth = table[["true_rx", "true_ry", "true_vx", "true_vy"]].dropna().to_numpy(dtype=float)
-    if truth.size and not np.allclose(truth, scenario.truth(), rtol=1e-9, atol=1e-12):
-        return False
+    columns = ["true_rx", "true_ry", "true_vx", "true_vy"]
+    if set(columns) <= set(table.columns):
+        truth = table[columns].dropna().to_numpy(dtype=float)
+        if truth.size and not np.allclose(truth, scenario.truth(), rtol=1e-9, atol=1e-12):
+            return False
     if "delay_std_s" in table.columns:
         levels = table["delay_std_s"].dropna().unique()
         if not np.all(np.isin(levels, scenario.delay_stds)):

@@ -203,10 +203,10 @@ def test_reproduce_quick_writes_tables_figures_and_report(tmp_path, capsys):
     code, stdout, err = run_cli(capsys, "reproduce", "--quick", "--solver", "gauss-newton", "--out", out,
                                 "--workers", "1", "--quiet")
     assert code == 0, err
-    names = {"fig4", "fig5", "fig6", "fig7", "fig8"}
+    names = {"fig4", "fig5", "fig6", "fig7", "fig8", "crlb"}       # every figure's scenario
     assert {p.stem for p in out.glob("*.parquet")} == names
     assert (out / "report.md").is_file()
-    assert {p.stem.split("_")[0] for p in out.glob("*.png")} >= {"fig4", "fig6a", "fig8", "fig9b"}
+    assert {p.stem.split("_")[0] for p in out.glob("*.png")} >= {"fig4", "fig6a", "fig8", "fig9b", "efficiency"}
     fig8 = storage.read_table(out / "fig8.parquet")
     assert fig8["frequency"].nunique() == 9 and fig8["run"].nunique() == 5
     assert "gauss-newton" in stdout and "share" in stdout

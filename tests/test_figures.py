@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 
@@ -12,7 +13,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import constrained_tma as ctma
-from constrained_tma import figures
+from constrained_tma import figures, theory
 from constrained_tma.solvers import get_solver
 
 PARAMS = ("range", "bearing", "speed", "course")
@@ -24,6 +25,8 @@ GRIDS = {
     "fig6": dict(frequencies=[0.3, 1.0, 3.0], amplitudes=[1e-3], runs=1),
     "fig7": dict(frequencies=[0.3, 1.0, 3.0], amplitudes=[5e-3], runs=1),
     "fig8": dict(frequencies=[0.5, 2.0], amplitudes=[1e-3], runs=3),
+    # The efficiency figure: a straight array at two noise levels.
+    "crlb": dict(frequencies=[1.0], amplitudes=[0.0], runs=3, levels=[1e-6, 5e-5]),
 }
 
 
@@ -43,34 +46,32 @@ def _importable_solvers() -> list[str]:
 SOLVERS = _importable_solvers()
 
 
-def sweep_rows(scenario_name: str, frequencies, amplitudes, runs: int, solvers) -> pd.DataFrame:
+def sweep_rows(scenario_name: str, frequencies, amplitudes, runs: int, solvers, levels=None) -> pd.DataFrame:
     """Long table rows per the sweep-table contract, built directly from ctma.solve."""
     scn = ctma.load_scenario(scenario_name)
     seed = scn.sweep["seed"]
     rows = []
-    for f in frequencies:
-        for a in amplitudes:
-            for run in range(runs):
-                case = scn.realize(f, a, seed=(seed, run))
-                for solver in solvers:
-                    for mode, problem in case.modes.items():
-                        try:
-                            res = ctma.solve(problem, solver)
-                        except ValueError:  # the solver cannot honour this mode (e.g. bounds)
-                            continue
-                        lo, hi = problem.speed_bounds or (math.nan, math.nan)
-                        row = dict(scenario=scenario_name, solver=solver, mode=mode, frequency=f, amplitude=a,
-                                   run=run, seed=seed, phase_deg=case.phase_deg, speed_min=lo, speed_max=hi,
-                                   success=res.success, status=res.status.name, message=res.message,
-                                   iterations=res.iterations, evaluations=res.evaluations,
-                                   solve_time=res.solve_time, cost=res.cost, max_violation=res.max_violation,
-                                   mirror=ctma.is_mirror(res.x, problem))
-                        row |= {f"x_{k}": v for k, v in zip(STATE, res.x)}
-                        row |= {f"true_{k}": v for k, v in zip(STATE, case.truth)}
-                        row |= {f"est_{k}": v for k, v in ctma.polar_state(res.x, problem).items()}
-                        row |= {f"true_{k}": v for k, v in ctma.polar_state(case.truth, problem).items()}
-                        row |= {f"err_{k}": v for k, v in ctma.errors(res.x, case.truth, problem).items()}
-                        rows.append(row)
+    for f, a, level, run in itertools.product(frequencies, amplitudes, levels or scn.delay_stds, range(runs)):
+        case = scn.realize(f, a, seed=(seed, run), delay_std_s=level)  # shared by every solver and mode
+        for solver in solvers:
+            for mode, problem in case.modes.items():
+                try:
+                    res = ctma.solve(problem, solver)
+                except ValueError:  # the solver cannot honour this mode (e.g. bounds)
+                    continue
+                lo, hi = problem.speed_bounds or (math.nan, math.nan)
+                row = dict(scenario=scenario_name, solver=solver, mode=mode, frequency=f, amplitude=a,
+                           delay_std_s=level, run=run, seed=seed, phase_deg=case.phase_deg, speed_min=lo,
+                           speed_max=hi, success=res.success, status=res.status.name, message=res.message,
+                           iterations=res.iterations, evaluations=res.evaluations,
+                           solve_time=res.solve_time, cost=res.cost, max_violation=res.max_violation,
+                           mirror=ctma.is_mirror(res.x, problem))
+                row |= {f"x_{k}": v for k, v in zip(STATE, res.x)}
+                row |= {f"true_{k}": v for k, v in zip(STATE, case.truth)}
+                row |= {f"est_{k}": v for k, v in ctma.polar_state(res.x, problem).items()}
+                row |= {f"true_{k}": v for k, v in ctma.polar_state(case.truth, problem).items()}
+                row |= {f"err_{k}": v for k, v in ctma.errors(res.x, case.truth, problem).items()}
+                rows.append(row)
     return pd.DataFrame(rows)
 
 
@@ -147,7 +148,8 @@ def test_fig4_reproduces_the_reference_lobe(tables):
 
 def test_overlay_restricted_to_one_solver(tables):
     ax = figures.draw_fig5(tables["fig5"], solver="gauss-newton").axes[0]
-    assert {l.get_label().split(",")[0] for l in ax.lines if not l.get_label().startswith("_")} == {"gauss-newton"}
+    simulated = [l for l in ax.lines if not l.get_label().startswith(("_", "theory: "))]
+    assert {l.get_label().split(",")[0] for l in simulated} == {"gauss-newton"}
 
 
 def test_failed_rows_leave_a_gap(tables):
@@ -343,3 +345,100 @@ def test_save_figures_skips_a_figure_without_its_mode(tables, tmp_path):
         paths = figures.save_figures(table, tmp_path, solvers=["gauss-newton"])
     assert [p.name for p in paths] == ["fig6a_gauss-newton.png"]
     assert any("fig6b" in str(w.message) for w in caught)
+
+
+# -- theory beside simulation ---------------------------------------------------------------
+def _theory_lines(ax) -> dict:
+    return {l.get_label(): l for l in ax.lines if l.get_label().startswith("theory: ")}
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_fig8_draws_the_crlb_std_around_each_mean(tables, solver):
+    table = tables["fig8"]
+    ax = figures.draw_fig8(table, solver).axes[0]
+    # The first-order Cramer-Rao std of speed at the truth (checked against a hand-written Fisher
+    # information in test_theory), the same at every frequency.
+    (std,) = set(theory.crlb_curves(ctma.load_scenario("fig8"))[("unconstrained", "speed")])
+    lines = _theory_lines(ax)
+    for mode in ("unconstrained", "inequality"):
+        if mode not in _modes_of(table, solver):
+            continue
+        _, mean = _xy(_line(ax, mode))
+        (upper,) = [l for name, l in lines.items() if name.startswith(f"theory: {mode} mean ± CRLB std")]
+        (lower,) = [l for l in ax.lines if l.get_label().startswith(f"_theory: {mode} mean ± CRLB std")]
+        np.testing.assert_allclose(_xy(upper)[1], mean + std, rtol=1e-12)
+        np.testing.assert_allclose(_xy(lower)[1], mean - std, rtol=1e-12)
+        np.testing.assert_array_equal(_xy(upper)[0], GRIDS["fig8"]["frequencies"])
+    has_equality = "equality" in _modes_of(table, solver)
+    assert has_equality == ("theory: equality: CRLB speed std 0 (speed fixed)" in lines)
+
+
+@pytest.mark.parametrize("key", ["fig9a", "fig9b"])
+def test_fig9_theory_lines(tables, key):
+    ax = figures.FIGURES[key][1](tables["fig8"], "gauss-newton").axes[0]
+    (line,) = _theory_lines(ax).values()
+    assert "equality" in line.get_label()
+    fig8 = ctma.load_scenario("fig8")
+    expected = (theory.range_bias_ratio(fig8).xs(1e-3, level="amplitude") if key == "fig9a"
+                else theory.crlb_ratio(fig8))
+    np.testing.assert_array_equal(_xy(line)[0], fig8.frequencies)
+    np.testing.assert_array_equal(_xy(line)[1], expected.to_numpy())
+    if key == "fig9a":
+        assert "first-order" in line.get_label() and "rms over phase" in line.get_label()
+
+
+def test_theory_none_and_explicit_dict(tables):
+    assert not _theory_lines(figures.draw_fig4(tables["fig4"], theory=None).axes[0])
+    ax = figures.draw_fig4(tables["fig4"], theory={"mine": ([0.5, 1.0], [0.0, 1.0])}).axes[0]
+    assert list(_theory_lines(ax)) == ["theory: mine"]
+    with pytest.raises(ValueError, match="theory must be"):
+        figures.draw_fig4(tables["fig4"], theory="everything")
+
+
+def test_save_figures_without_theory_computes_none(tables, tmp_path, monkeypatch):
+    def refuse(*args):
+        raise AssertionError("theory computed")
+
+    monkeypatch.setattr(figures, "figure_theory", refuse)
+    paths = figures.save_figures(tables["fig4"], tmp_path, theory=False)
+    assert [p.name for p in paths] == ["fig4.png"]
+
+
+def test_paper_figure_refuses_several_noise_levels(tables):
+    table = tables["fig8"]
+    both = pd.concat([table, table.assign(delay_std_s=1e-4)], ignore_index=True)
+    with pytest.raises(figures.FigureDataError, match="2 noise levels"):
+        figures.draw_fig8(both, "gauss-newton", theory=None)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_efficiency_lines_hold_rmse_over_the_bound(tables, solver):
+    table = tables["crlb"]
+    ax = figures.draw_efficiency(table, solver).axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log" and "noise" in ax.get_xlabel()
+    stds = theory.crlb_std_table(ctma.load_scenario("crlb"), GRIDS["crlb"]["levels"])
+    for mode in _modes_of(table, solver):
+        bound = "speed-fixed" if mode == "equality" else "unconstrained"
+        for p in PARAMS:
+            if mode == "equality" and p == "speed":
+                assert not [l for l in ax.lines if l.get_label() == f"{p}, {mode}"]
+                continue
+            expected = []
+            for level in GRIDS["crlb"]["levels"]:
+                errs = [r[f"err_{p}"] for r in _rows(table, solver=solver, mode=mode, delay_std_s=level)
+                        if r["success"] and not r["mirror"]]
+                expected.append(math.sqrt(np.mean(np.square(errs))) / stds.loc[(bound, level), p])
+            x, y = _xy(_line(ax, f"{p}, {mode}"))
+            np.testing.assert_array_equal(x, GRIDS["crlb"]["levels"])
+            np.testing.assert_allclose(y, expected, rtol=1e-12)
+    (second,) = _theory_lines(ax).values()
+    unconstrained = stds.loc["unconstrained"]
+    np.testing.assert_allclose(_xy(second)[1], unconstrained[theory.SPEED_SECOND_ORDER] / unconstrained["speed"])
+
+
+def test_efficiency_needs_the_scenario(tables):
+    with pytest.raises(figures.FigureDataError, match="pass scenario="):
+        figures.draw_efficiency(tables["crlb"].assign(scenario="my-straight-array"), "gauss-newton")
+    ax = figures.draw_efficiency(tables["crlb"].assign(scenario="my-straight-array"), "gauss-newton",
+                                 scenario=ctma.load_scenario("crlb")).axes[0]
+    assert _line(ax, "range, unconstrained")

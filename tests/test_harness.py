@@ -239,6 +239,54 @@ def test_coarsen_keeps_the_range_and_limits_runs():
     assert np.allclose(np.diff(np.log(coarse.frequencies)), np.log(100.0) / 8)
 
 
+def test_coarsen_keeps_the_extreme_noise_levels():
+    coarse = harness.coarsen(ctma.load_scenario("crlb"), frequencies=9, runs=5, noise_levels=3)
+    assert coarse.delay_stds == (1e-7, 1e-5, 2e-4) and coarse.sweep["runs"] == 5
+    assert harness.coarsen(ctma.load_scenario("fig8")).delay_stds == (5e-5,)
+    assert "delay_std_s" not in harness.coarsen(ctma.load_scenario("fig8")).to_dict()["sweep"]
+
+
+# -- the noise axis -------------------------------------------------------------------------
+LEVELS = [1e-6, 5e-5]
+
+
+def tiny_crlb() -> ctma.Scenario:
+    data = ctma.load_scenario("crlb").to_dict()
+    data["sampling"]["samples"] = 30
+    data["sweep"].update(runs=2, delay_std_s=LEVELS)
+    return ctma.Scenario.from_dict(data, source="<tiny crlb>")
+
+
+def test_crlb_sweeps_every_noise_level_and_resumes(tmp_path):
+    scn = tiny_crlb()
+    out = tmp_path / "crlb.parquet"
+    table = harness.sweep(scn, ["gauss-newton"], out=out, batch=1)
+    assert len(table) == len(LEVELS) * 2 * 3 and not table.duplicated(list(storage.KEY)).any()
+    assert "delay_std_s" in storage.KEY
+    assert sorted(table["delay_std_s"].unique()) == LEVELS
+    for row in table.itertuples():
+        case = scn.realize(row.frequency, row.amplitude, seed=np.random.SeedSequence([0, row.run]),
+                           delay_std_s=row.delay_std_s)
+        assert case.modes[row.mode].sigma == row.delay_std_s
+        res = ctma.solve(case.modes[row.mode], "gauss-newton")
+        np.testing.assert_array_equal([row.x_rx, row.x_ry, row.x_vx, row.x_vy], res.x)
+    parts = sorted((tmp_path / "crlb.parquet.parts").glob("part-*.parquet"))
+    again = harness.sweep(scn, ["gauss-newton"], out=out)
+    assert sorted((tmp_path / "crlb.parquet.parts").glob("part-*.parquet")) == parts  # nothing re-solved
+    pd.testing.assert_frame_equal(again, table, check_exact=True)
+
+
+def test_store_written_before_the_noise_key_is_refused(tmp_path):
+    out = tmp_path / "t.parquet"
+    scn = tiny(runs=1)
+    old = harness.provenance(scn, {})
+    del old["key"]  # what a store of the six-column key recorded
+    with storage.TableStore(out, old):
+        pass
+    with pytest.raises(storage.StoreError, match="different set-up .*key"):
+        harness.sweep(scn, ["gauss-newton"], out=out)
+
+
 def test_time_shares_sum_to_one():
     table = pd.DataFrame({"solver": ["a", "b", "a"], "solve_time": [1.0, 2.0, 1.0]})
     shares = harness.time_shares(table)

@@ -11,7 +11,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import constrained_tma as ctma
 from constrained_tma import report
+from test_theory import hand_bound_stds
 
 SOLVERS = ("alpha", "beta")
 MODES = ("unconstrained", "equality")
@@ -196,3 +198,70 @@ def test_markdown_table_cells():
     assert lines[1] == "|:---|---:|---:|"
     assert lines[2] == "| a\\|b | 1.235 | 3 |"
     assert lines[3] == "| c | n/a | 4 |"
+
+
+# -- efficiency against the Cramer-Rao bound ------------------------------------------------
+LEVELS = (1e-6, 5e-5)
+CRLB_MODES = ("unconstrained", "equality", "inequality")
+
+
+def straight_array_table() -> pd.DataFrame:
+    """Rows of the built-in crlb scenario with known errors: per level, errors of about the bound's
+    size; run 3 of every mode failed, run 2 of the unconstrained mode a mirror solution."""
+    rng = np.random.default_rng(3)
+    rows = []
+    for level in LEVELS:
+        for mode in CRLB_MODES:
+            for run in range(5):
+                row = dict(scenario="crlb", solver="alpha", mode=mode, frequency=1.0, amplitude=0.0, delay_std_s=level,
+                           run=run, seed=0, success=run != 3, status="SUCCESS" if run != 3 else "MAX_ITERATIONS",
+                           message="", iterations=5, evaluations=6, solve_time=1e-3, cost=1.0, max_violation=0.0,
+                           mirror=run == 2 and mode == "unconstrained")
+                scale = {"range": 1e4, "bearing": 50.0, "speed": 0.2, "course": 1.8e5}
+                row |= {f"err_{p}": float(rng.normal()) * scale[p] * level for p in PARAMS}
+                if mode == "equality":
+                    row["err_speed"] = 0.0
+                rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def efficiency_section(path) -> list[dict[str, str]]:
+    text = section(path.read_text(), "crlb")
+    text = text[text.index("### Efficiency against the Cramér-Rao bound"):]
+    return parse_tables(text)
+
+
+@pytest.mark.parametrize("given", [True, False], ids=["scenario given", "built-in by name"])
+def test_efficiency_table_matches_recomputed(tmp_path, given):
+    table = straight_array_table()
+    crlb = ctma.load_scenario("crlb")
+    path = report.write_report({"crlb": table}, tmp_path, scenarios={"crlb": crlb} if given else None)
+    efficiency, bounds = efficiency_section(path)
+    case = crlb.realize()
+    truth = np.array(case.truth)
+    records = table.to_dict("records")
+    assert {(r["mode"], float(r["delay std (s)"])) for r in efficiency} == {(m, l) for m in CRLB_MODES for l in LEVELS}
+    for printed in efficiency:
+        mode, level = printed["mode"], float(printed["delay std (s)"])
+        mine = [r for r in records if r["mode"] == mode and r["delay_std_s"] == level and r["success"]]
+        kept = [r for r in mine if not r["mirror"]]
+        assert printed["solver"] == "alpha"
+        assert printed["runs"] == str(len(kept)) and printed["mirrors left out"] == str(len(mine) - len(kept))
+        assert printed["bound"] == ("speed-fixed" if mode == "equality" else "unconstrained")
+        stds = hand_bound_stds(case.problem, truth, level, speed_fixed=mode == "equality")
+        for p in PARAMS:
+            if mode == "equality" and p == "speed":
+                assert printed[p] == "-"
+                continue
+            rmse = math.sqrt(sum(r[f"err_{p}"] ** 2 for r in kept) / len(kept))
+            assert float(printed[p]) == pytest.approx(rmse / stds[p], rel=PRINT_RTOL), (mode, level, p)
+    for printed in bounds:
+        stds = hand_bound_stds(case.problem, truth, float(printed["delay std (s)"]),
+                               speed_fixed=printed["bound"] == "speed-fixed")
+        for p, unit in PARAMS.items():
+            assert float(printed[f"{p} ({unit})"]) == pytest.approx(stds[p], rel=PRINT_RTOL, abs=1e-300)
+
+
+def test_no_efficiency_section_with_mismodelling(written):
+    path, _, _, _ = written
+    assert "Efficiency against" not in path.read_text()  # fig6: distortion, no bound applies

@@ -82,6 +82,11 @@ BAD = [
     ("[perturbation]\nmodel = 'wobble'\n", r"\[perturbation\] model = 'wobble': must be one of"),
     ("[perturbation]\nrandom_phase = 1\n", r"\[perturbation\] random_phase = 1: expected true or false"),
     ("[sweep]\nfrequency = { start = 0.1, stop = 10.0 }\n", r"\[sweep\] frequency.num: missing"),
+    ("[sweep]\ndelay_std_s = [1e-5, -1e-5]\n", r"\[sweep\] delay_std_s = \[1e-05, -1e-05\]: noise stds must be >= 0"),
+    ("[sweep]\ndelay_std_s = -1e-5\n", r"\[sweep\] delay_std_s = -1e-05: noise stds must be >= 0"),
+    ("[sweep]\ndelay_std_s = ['loud']\n", r"\[sweep\] delay_std_s\[0\] = 'loud': expected a number"),
+    ("[sweep]\ndelay_std_s = true\n", r"\[sweep\] delay_std_s\[0\] = True: expected a number"),
+    ("[sweep]\ndelay_std_s = []\n", r"\[sweep\] delay_std_s = \[\]: needs at least one value"),
     ("colour = 1\n", r"colour: unknown key"),
     ("[noise\n", r"malformed TOML"),
 ]
@@ -106,3 +111,49 @@ def test_from_dict_round_trips_through_to_dict():
     s = ctma.load_scenario("fig6")
     again = ctma.Scenario.from_dict(s.to_dict())
     assert again == s
+
+
+# -- the noise axis -------------------------------------------------------------------------
+def test_crlb_scenario_is_a_straight_array_at_several_noise_levels():
+    s = ctma.load_scenario("crlb")
+    assert s.perturbation["model"] == "none" and "crlb" in ctma.builtin_scenarios()
+    assert s.delay_stds == (1e-7, 1e-6, 1e-5, 5e-5, 2e-4)
+    assert s.mode_names == ["unconstrained", "equality", "inequality"]
+    assert [(c.speed_min, c.speed_max) for c in s.constraints] == [(1.0, 1.0), (0.0, 3.0)]
+    assert s.frequencies == (1.0,) and s.sweep["runs"] == 100
+    assert s.contact == ctma.load_scenario("fig6").contact
+
+
+def test_noise_levels_default_to_the_noise_section_and_accept_one_number():
+    fig8 = ctma.load_scenario("fig8")
+    assert fig8.delay_stds == (5e-5,) and "delay_std_s" not in fig8.to_dict()["sweep"]
+    d = fig8.to_dict()
+    d["sweep"]["delay_std_s"] = 2e-5
+    one = ctma.Scenario.from_dict(d)
+    assert one.delay_stds == (2e-5,)
+    assert ctma.Scenario.from_dict(one.to_dict()) == one
+    d["sweep"]["delay_std_s"] = {"start": 1e-6, "stop": 1e-4, "num": 3, "spacing": "log"}
+    assert ctma.Scenario.from_dict(d).delay_stds == pytest.approx((1e-6, 1e-5, 1e-4))
+
+
+def test_realize_at_a_noise_level():
+    """The level replaces [noise] delay_std_s; the weighting std follows it unless weight_std_s is set."""
+    s = ctma.load_scenario("crlb")
+    seed = np.random.SeedSequence([0, 4])
+    clean = s.realize(seed=seed, delay_std_s=0.0)
+    assert clean.problem.sigma == 5e-5                     # noise-free: the paper's level
+    np.testing.assert_array_equal(clean.problem.delays, clean.problem.model_delays(clean.truth))
+    noises = {}
+    for level in (1e-6, 2e-4):
+        case = s.realize(seed=seed, delay_std_s=level)
+        assert case.problem.sigma == level and case.modes["equality"].sigma == level
+        noises[level] = case.problem.delays - clean.problem.delays
+    # One seed: the same standard-normal draws at every level, scaled by the level.
+    np.testing.assert_allclose(noises[2e-4], 200.0 * noises[1e-6], rtol=1e-6, atol=1e-15)
+    assert np.std(noises[2e-4]) == pytest.approx(2e-4, rel=0.15)
+    assert s.realize(seed=seed).problem.sigma == 5e-5     # default: [noise] delay_std_s
+    d = s.to_dict()
+    d["noise"]["weight_std_s"] = 1e-3
+    assert ctma.Scenario.from_dict(d).realize(delay_std_s=1e-6).problem.sigma == 1e-3
+    with pytest.raises(ValueError, match="delay_std_s must be"):
+        s.realize(delay_std_s=-1e-6)
