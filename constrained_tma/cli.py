@@ -206,6 +206,11 @@ def cmd_figure(args) -> int:
     solver = solvers[0] if solvers and len(solvers) == 1 else None
     if solvers and len(solvers) > 1:
         table = table[table["solver"].isin(solvers)]
+    if args.delay_std is not None:
+        levels = sorted(set(table["delay_std_s"]))
+        table = table[[math.isclose(v, args.delay_std, rel_tol=1e-9) for v in table["delay_std_s"]]]
+        if table.empty:
+            raise ValueError(f"--delay-std {args.delay_std:g}: not in the table (it holds {', '.join(f'{v:g}' for v in levels)})")
     figure = draw(table, solver=solver)
     out = Path(args.out or f"{args.name}.png")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -326,6 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sweep table to draw from (default: run the figure's scenario now)")
     _add_solver_argument(p, f"solver to show (default {DEFAULT_SOLVER} when sweeping now)")
     p.add_argument("--out", metavar="FILE", help="image file (default NAME.png; .svg, .pdf also work)")
+    p.add_argument("--delay-std", dest="delay_std", type=float, metavar="SECONDS",
+                   help="noise level to draw, when the table holds several (figures 4-9 show one)")
     _add_quick_argument(p)
     _add_executor_arguments(p)
     p.set_defaults(handler=cmd_figure)

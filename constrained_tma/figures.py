@@ -765,7 +765,7 @@ def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *
             try:
                 fig = draw(data, solver, theory="auto" if theory else None, scenario=scenarios.get(scenario))
             except FigureDataError as exc:
-                warnings.warn(f"{key}: skipped ({exc})", stacklevel=2)
+                warnings.warn(f"{_file_stem(key, solver)}: skipped ({exc})", stacklevel=2)
                 continue
             path = out_dir / f"{_file_stem(key, solver)}.{fmt}"
             fig.savefig(path, format=fmt)

@@ -82,6 +82,22 @@ def test_sweep_then_figure_from_its_table(tmp_path, capsys):
     assert png.stat().st_size > 0
 
 
+def test_figure_selects_one_noise_level(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    grid = {**TINY_GRID, "runs = 1": "runs = 2\ndelay_std_s = [1e-5, 5e-5]"}
+    scn = scenario_file(tmp_path, lines=grid)
+    out = tmp_path / "fig6.parquet"
+    assert run_cli(capsys, "sweep", scn, "--out", out, "--workers", "1", "--quiet")[0] == 0
+    png = tmp_path / "fig4.png"
+    code, _, err = run_cli(capsys, "figure", "fig4", "--from", out, "--out", png)
+    assert code == 2 and "2 noise levels" in err and len(err.strip().splitlines()) == 1
+    code, _, err = run_cli(capsys, "figure", "fig4", "--from", out, "--delay-std", "5e-5", "--out", png)
+    assert code == 0, err
+    assert png.stat().st_size > 0
+    code, _, err = run_cli(capsys, "figure", "fig4", "--from", out, "--delay-std", "3e-5", "--out", png)
+    assert code == 2 and "--delay-std 3e-05: not in the table (it holds 1e-05, 5e-05)" in err
+
+
 def test_compare_prints_one_line_per_solver_and_mode(tmp_path, capsys):
     solvers = [s for s in ("gauss-newton", "scipy-slsqp") if s in ctma.available_solvers()]
     scn = scenario_file(tmp_path, lines=TINY_GRID)
