@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import time
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from constrained_tma import storage
 from constrained_tma.cli import main
 from constrained_tma.solvers import REGISTRY
 
-FIG6 = (Path(ctma.__file__).parent.parent / "scenarios" / "fig6.toml").read_text()
+FIG6 = resources.files("constrained_tma.scenarios").joinpath("fig6.toml").read_text()
 
 
 def scenario_file(tmp_path: Path, lines: dict | None = None, name: str = "tiny.toml") -> Path:
