@@ -169,9 +169,10 @@ def test_changed_scenario_under_the_same_out_is_refused(tmp_path, capsys):
     assert code == 2 and "different set-up" in err and "samples" in err
 
 
-def test_module_entry_point_exits_2_without_traceback():
+def test_module_entry_point_exits_2_without_traceback(tmp_path):
+    # cwd outside the checkout: its bare constrained_tma/ folder must not shadow the installed package.
     proc = subprocess.run([sys.executable, "-m", "constrained_tma", "solve", "no-such-scenario"],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.strip().splitlines() == [proc.stderr.strip()] and "unknown scenario" in proc.stderr
 
@@ -188,7 +189,7 @@ def test_sweep_killed_midway_resumes_to_the_uninterrupted_table(tmp_path, capsys
     args = ["sweep", str(scn), "--out", str(out), "--workers", "1", "--batch-size", "1", "--quiet"]
     # A session of its own, so the kill reaches the sweep and nothing else.
     proc = subprocess.Popen([sys.executable, "-m", "constrained_tma.cli", *args], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=tmp_path)
     parts_dir = tmp_path / "killed.parquet.parts"
     try:
         deadline = time.monotonic() + 120
