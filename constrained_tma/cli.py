@@ -20,7 +20,7 @@ from pathlib import Path
 from . import harness
 from .executors import DEFAULT_DASK_TIMEOUT_S, make_executor
 from .scenario import Scenario, load_scenario
-from .storage import read_table
+from .storage import read_provenance, read_table
 
 EXIT_USAGE = 2
 EXIT_FAILURE = 1
@@ -198,11 +198,15 @@ def cmd_figure(args) -> int:
         raise ValueError(f"unknown figure {args.name!r}; available: {', '.join(figures.FIGURES)}")
     scenario_name, draw = figures.FIGURES[args.name]
     solvers = _solver_names(args)
+    scenario = None
     if args.table:
         table = read_table(args.table)
+        recorded = (read_provenance(args.table) or {}).get("scenario")
+        scenario = Scenario.from_dict(recorded, source=f"{args.table} (provenance)") if recorded else None
     else:
+        scenario = _scenario(args, scenario_name)
         with _executor(args) as executor:
-            table = _sweep(args, _scenario(args, scenario_name), solvers or [DEFAULT_SOLVER], executor)
+            table = _sweep(args, scenario, solvers or [DEFAULT_SOLVER], executor)
     solver = solvers[0] if solvers and len(solvers) == 1 else None
     if solvers and len(solvers) > 1:
         table = table[table["solver"].isin(solvers)]
@@ -211,7 +215,7 @@ def cmd_figure(args) -> int:
         table = table[[math.isclose(v, args.delay_std, rel_tol=1e-9) for v in table["delay_std_s"]]]
         if table.empty:
             raise ValueError(f"--delay-std {args.delay_std:g}: not in the table (it holds {', '.join(f'{v:g}' for v in levels)})")
-    figure = draw(table, solver=solver)
+    figure = draw(table, solver=solver, scenario=scenario)
     out = Path(args.out or f"{args.name}.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, bbox_inches="tight")

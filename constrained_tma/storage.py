@@ -145,6 +145,24 @@ def read_table(path: str | Path) -> pd.DataFrame:
     raise StoreError(f"{path}: a sweep table must end in {' or '.join(SUFFIXES)}")
 
 
+def read_provenance(path: str | Path) -> dict | None:
+    """The set-up a sweep table was written with (scenario dict, options), or None if unknown.
+
+    Looked up in the ``.parquet`` file's metadata, else in the store's ``provenance.json``
+    (beside a ``.csv`` table, or inside a ``.parts`` directory).
+    """
+    path = Path(path)
+    if path.suffix == ".parquet" and path.is_file():
+        import pyarrow.parquet as pq
+
+        stored = (pq.read_schema(path).metadata or {}).get(_METADATA_KEY)
+        if stored is not None:
+            return json.loads(stored)
+    parts = path if path.is_dir() else path.with_name(path.name + ".parts")
+    record = parts / PROVENANCE
+    return json.loads(record.read_text()) if record.is_file() else None
+
+
 class TableStore:
     """The rows of one sweep set-up under ``out`` (see the module docstring for the layout).
 
