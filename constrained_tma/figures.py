@@ -38,24 +38,17 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import FormatStrFormatter, NullFormatter
 
 from . import theory as _theory
+from .figure_data import (ANGLE_FLOOR_DEG, RATIO_FLOOR_RTOL, FigureDataError, constrained_modes, error_ratios,
+                          mode_rows, modes_of, one_noise_level, one_solver, range_error_ratios, scenario_rows,
+                          speed_sensitivity, speed_statistics)
 from .metrics import PARAMETERS
 from .scenario import UNCONSTRAINED, Scenario
 
 __all__ = [
-    "FIGURES", "OVERLAY_FIGURES", "FigureDataError", "RATIO_FLOOR_RTOL", "ANGLE_FLOOR_DEG", "TheoryCurve",
-    "ratio_floor", "speed_sensitivity", "error_ratios", "speed_statistics", "range_error_ratios",
-    "figure_theory", "draw_fig4", "draw_fig5", "draw_fig6a", "draw_fig6b", "draw_fig7a", "draw_fig7b",
+    "FIGURES", "OVERLAY_FIGURES", "FigureDataError", "TheoryCurve", "figure_theory", "draw_fig4", "draw_fig5", "draw_fig6a", "draw_fig6b", "draw_fig7a", "draw_fig7b",
     "draw_fig8", "draw_fig9a", "draw_fig9b", "draw_efficiency", "save_figures",
 ]
 
-# -- masking floors -------------------------------------------------------------------------
-# A ratio constrained/unconstrained is meaningless where the unconstrained error is at the
-# level of the solver's convergence tolerance or of round-off (the bearing error of the
-# broadside geometry is ~1e-14 deg). Floors are one part in a million of the truth's own scale:
-# range 1e-6 R_true (L), speed 1e-6 S_true (L/s), and for angles one microradian, the angle a
-# 1e-6 relative change of position subtends, so all four floors mean the same relative accuracy.
-RATIO_FLOOR_RTOL = 1e-6
-ANGLE_FLOOR_DEG = float(np.degrees(RATIO_FLOOR_RTOL))
 FLOOR_TEXT = ("masked where unconstrained |error| <= floor:\n"
               f"range {RATIO_FLOOR_RTOL:g} R_true, speed {RATIO_FLOOR_RTOL:g} S_true, "
               f"bearing/course {ANGLE_FLOOR_DEG:.2g} deg (1 µrad)")
@@ -73,11 +66,6 @@ NOISE_LABEL = r"delay noise std $\sigma$ (s)"
 THEORY_STYLE = dict(ls=(0, (5, 2)), lw=2.0, alpha=0.8, zorder=3)  # dashes unlike any solver line style; on top
 # Two lines, the quantity then the ratio, so that the label fits the axes height.
 RATIO_LABEL = "{} ratio\nconstrained / unconstrained (dimensionless)"
-PAIR_KEYS = ["frequency", "amplitude", "run"]
-
-
-class FigureDataError(ValueError):
-    """The table lacks the rows a figure needs (its scenario, a mode, or a unique solver)."""
 
 
 @dataclass(frozen=True)
@@ -109,152 +97,6 @@ _DISTORTION = "$d/L$ = {:g}"
 _ROTATION = r"$\theta_0$ = {:g} rad"
 
 
-# -- table access ---------------------------------------------------------------------------
-def _scenario_rows(table: pd.DataFrame, scenario: str) -> pd.DataFrame:
-    """Rows of ``scenario``; a table holding exactly one other scenario is drawn as is, so a
-    user's own scenario can be shown in the layout of a paper figure."""
-    if "scenario" not in table.columns:
-        return table
-    names = list(pd.unique(table["scenario"]))
-    if scenario in names:
-        return table[table["scenario"] == scenario]
-    if len(names) == 1:
-        return table
-    raise FigureDataError(f"table has no rows of scenario {scenario!r} (it holds {names})")
-
-
-def _one_solver(rows: pd.DataFrame, solver: str | None) -> str:
-    names = list(pd.unique(rows["solver"]))
-    if solver is None:
-        if len(names) != 1:
-            raise FigureDataError(f"this figure shows one solver; pick one of {names}")
-        return names[0]
-    if solver not in names:
-        raise FigureDataError(f"table has no rows of solver {solver!r} (it holds {names})")
-    return solver
-
-
-def _mode_rows(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
-    out = rows[rows["mode"] == mode]
-    if out.empty:
-        raise FigureDataError(f"table has no rows of mode {mode!r} (it holds {list(pd.unique(rows['mode']))})")
-    return out
-
-
-def _modes(rows: pd.DataFrame) -> list[str]:
-    """Modes of the rows, unconstrained first, then the constraint settings in table order."""
-    modes = list(pd.unique(rows["mode"]))
-    return sorted(modes, key=lambda m: m != UNCONSTRAINED)
-
-
-def _constrained_modes(rows: pd.DataFrame) -> list[str]:
-    modes = [m for m in _modes(rows) if m != UNCONSTRAINED]
-    if not modes:
-        raise FigureDataError("table has no constrained mode")
-    return modes
-
-
-def _paired(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
-    """Unconstrained and ``mode`` rows of one solver joined on (frequency, amplitude, noise level,
-    run), kept only where both solves succeeded: the ratio compares one realization under two modes."""
-    unc = _mode_rows(rows, UNCONSTRAINED)
-    con = _mode_rows(rows, mode)
-    keys = PAIR_KEYS + (["delay_std_s"] if "delay_std_s" in rows.columns else [])
-    pairs = unc.merge(con, on=keys, suffixes=("_unc", "_con"))
-    return pairs[pairs["success_unc"].astype(bool) & pairs["success_con"].astype(bool)]
-
-
-def _one_noise_level(rows: pd.DataFrame) -> float | None:
-    """The rows' noise level (s), None if the table does not say; refuses several (the paper's
-    figures show one level, and their means would mix levels)."""
-    if "delay_std_s" not in rows.columns:
-        return None
-    levels = sorted(pd.unique(rows["delay_std_s"].dropna()))
-    if len(levels) > 1:
-        raise FigureDataError(f"table holds {len(levels)} noise levels (delay_std_s = "
-                              f"{', '.join(f'{v:g}' for v in levels)}); this figure shows one: select it")
-    return float(levels[0]) if levels else None
-
-
-def _grid(rows: pd.DataFrame) -> pd.MultiIndex:
-    """Every (amplitude, frequency) point of the rows, failed or not, sorted by amplitude, then f_n."""
-    return pd.MultiIndex.from_frame(rows[["amplitude", "frequency"]].drop_duplicates()
-                                    .sort_values(["amplitude", "frequency"], kind="stable"))
-
-
-def ratio_floor(parameter: str, true_range, true_speed):
-    """Smallest unconstrained absolute error (in the parameter's unit) a ratio may divide by."""
-    if parameter == "range":
-        return RATIO_FLOOR_RTOL * np.asarray(true_range, dtype=float)
-    if parameter == "speed":
-        return RATIO_FLOOR_RTOL * np.asarray(true_speed, dtype=float)
-    if parameter in ("bearing", "course"):
-        return np.full(np.shape(true_range), ANGLE_FLOOR_DEG)
-    raise ValueError(f"unknown parameter {parameter!r}; expected one of {PARAMETERS}")
-
-
-# -- the data each figure shows -------------------------------------------------------------
-def speed_sensitivity(rows: pd.DataFrame) -> pd.Series:
-    """Mean over successful runs of (S_hat - S_true)/S_true, indexed by (amplitude, frequency),
-    NaN where no run succeeded (figures 4, 5)."""
-    ok = rows[rows["success"].astype(bool)]
-    relative = (ok["est_speed"] - ok["true_speed"]) / ok["true_speed"]
-    mean = relative.groupby([ok["amplitude"], ok["frequency"]]).mean()
-    return mean.reindex(_grid(rows))
-
-
-def error_ratios(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
-    """Ratio of constrained to unconstrained absolute error per parameter (figures 6, 7).
-
-    For each (amplitude, frequency): mean over the paired successful runs of ``|err|`` under
-    ``mode`` divided by the same mean unconstrained; NaN (masked) where the unconstrained mean
-    is at or below :func:`ratio_floor`, or where no pair succeeded.
-    """
-    pairs = _paired(rows, mode)
-    keys = [pairs["amplitude"], pairs["frequency"]]
-    out = {}
-    for p in PARAMETERS:
-        unc = pairs[f"err_{p}_unc"].abs().groupby(keys).mean()
-        con = pairs[f"err_{p}_con"].abs().groupby(keys).mean()
-        floor = pd.Series(ratio_floor(p, pairs["true_range_unc"], pairs["true_speed_unc"]),
-                          index=pairs.index).groupby(keys).mean()
-        out[p] = (con / unc).where(unc > floor)
-    return pd.DataFrame(out, columns=list(PARAMETERS)).reindex(_grid(rows))
-
-
-def speed_statistics(rows: pd.DataFrame) -> pd.DataFrame:
-    """Mean and sample std (ddof 1) of ``est_speed`` over successful runs, per (amplitude,
-    frequency), with the number of runs that entered (figure 8)."""
-    ok = rows[rows["success"].astype(bool)]
-    stats = ok["est_speed"].groupby([ok["amplitude"], ok["frequency"]]).agg(["mean", "std", "count"])
-    stats = stats.reindex(_grid(rows))
-    stats["count"] = stats["count"].fillna(0).astype(int)
-    return stats
-
-
-def range_error_ratios(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
-    """Monte Carlo range-error ratios constrained / unconstrained over paired successful runs
-    (figures 9a, 9b), per (amplitude, frequency).
-
-    ``mean``: ``|mean(err_range | mode)| / |mean(err_range | unconstrained)|``, the improvement
-    in mean (bias) range error; ``variance``: ratio of sample variances (ddof 1, needs two pairs).
-    Masked where the unconstrained |mean| is at or below the range floor, or its variance at or
-    below the floor squared.
-    """
-    pairs = _paired(rows, mode)
-    keys = [pairs["amplitude"], pairs["frequency"]]
-    unc = pairs["err_range_unc"].groupby(keys)
-    con = pairs["err_range_con"].groupby(keys)
-    floor = pd.Series(ratio_floor("range", pairs["true_range_unc"], 0.0), index=pairs.index).groupby(keys).mean()
-    mean_unc, var_unc = unc.mean().abs(), unc.var(ddof=1)
-    out = pd.DataFrame({
-        "mean": (con.mean().abs() / mean_unc).where(mean_unc > floor),
-        "variance": (con.var(ddof=1) / var_unc).where(var_unc > floor**2),
-    })
-    return out.reindex(_grid(rows))
-
-
-# -- drawing --------------------------------------------------------------------------------
 # -- theory -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class _Facts:
@@ -267,7 +109,7 @@ class _Facts:
 
 def _facts(rows: pd.DataFrame) -> _Facts:
     levels = sorted(pd.unique(rows["delay_std_s"].dropna())) if "delay_std_s" in rows.columns else []
-    return _Facts(tuple(float(a) for a in pd.unique(rows["amplitude"])), tuple(_modes(rows)),
+    return _Facts(tuple(float(a) for a in pd.unique(rows["amplitude"])), tuple(modes_of(rows)),
                   tuple(float(v) for v in levels))
 
 
@@ -457,10 +299,10 @@ def _bounds_text(rows: pd.DataFrame) -> str:
 
 def _solver_rows(spec: _Spec, table: pd.DataFrame, solver: str | None, one_level: bool = True
                  ) -> tuple[str, pd.DataFrame]:
-    rows = _scenario_rows(table, spec.scenario)
+    rows = scenario_rows(table, spec.scenario)
     if one_level:
-        _one_noise_level(rows)
-    name = _one_solver(rows, solver)
+        one_noise_level(rows)
+    name = one_solver(rows, solver)
     return name, rows[rows["solver"] == name]
 
 
@@ -482,9 +324,9 @@ def _unit_ratio_line(ax) -> None:
 def _sensitivity_figure(spec: _Spec, table, solver, ax, theory) -> Figure:
     """Figures 4, 5: speed error / S_true vs f_n, unconstrained, one colour per amplitude and
     one line style per solver (solvers overlaid)."""
-    rows = _mode_rows(_scenario_rows(table, spec.scenario), UNCONSTRAINED)
-    _one_noise_level(rows)
-    solvers = list(pd.unique(rows["solver"])) if solver is None else [_one_solver(rows, solver)]
+    rows = mode_rows(scenario_rows(table, spec.scenario), UNCONSTRAINED)
+    one_noise_level(rows)
+    solvers = list(pd.unique(rows["solver"])) if solver is None else [one_solver(rows, solver)]
     fig, ax = _axes(ax)
     amplitudes = list(pd.unique(rows["amplitude"]))
     colors = {a: AMPLITUDE_COLORS[i % len(AMPLITUDE_COLORS)] for i, a in enumerate(amplitudes)}
@@ -532,7 +374,7 @@ def _improvement_figure(spec: _Spec, mode: str, table, solver, ax, theory) -> Fi
     _unit_ratio_line(ax)
     _draw_theory(ax, theory)
     _finish(ax, f"Figure {spec.key[3:]}: {spec.caption}{amplitude_text}\n{mode}: "
-            f"{_bounds_text(_mode_rows(rows, mode))}; solver: {name}",
+            f"{_bounds_text(mode_rows(rows, mode))}; solver: {name}",
             RATIO_LABEL.format("|error|"), log_y=True, legend_title=FLOOR_TEXT)
     return fig
 
@@ -554,7 +396,7 @@ def _speed_figure(spec: _Spec, table, solver, ax, theory) -> Figure:
     Cramer-Rao std around the same mean, dashed, from ``theory``)."""
     name, rows = _solver_rows(spec, table, solver)
     fig, ax = _axes(ax)
-    modes = _modes(rows)
+    modes = modes_of(rows)
     colors = _mode_colors(modes)
     amplitudes = list(pd.unique(rows["amplitude"]))
     suffix, amplitude_text = _amplitude_text(spec, amplitudes)
@@ -588,14 +430,14 @@ def _range_ratio_figure(spec: _Spec, statistic: str, table, solver, ax, theory) 
     """Figures 9a (mean range error) and 9b (range error variance), constrained / unconstrained."""
     name, rows = _solver_rows(spec, table, solver)
     fig, ax = _axes(ax)
-    modes = _constrained_modes(rows)
+    modes = constrained_modes(rows)
     colors = _mode_colors([UNCONSTRAINED, *modes])
     suffix, amplitude_text = _amplitude_text(spec, list(pd.unique(rows["amplitude"])))
     for mode in modes:
         ratios = range_error_ratios(rows, mode)[statistic]
         for j, (amplitude, f, y) in enumerate(_amplitude_series(ratios)):
             ax.plot(f, y, marker="o", ms=3, color=colors[mode], ls=_amplitude_style(j),
-                    label=f"{mode}: {_bounds_text(_mode_rows(rows, mode))}{suffix[amplitude]}")
+                    label=f"{mode}: {_bounds_text(mode_rows(rows, mode))}{suffix[amplitude]}")
     _unit_ratio_line(ax)
     _draw_theory(ax, theory, mode_colors=colors)
     what = {"mean": "|mean range error|", "variance": "range error variance"}[statistic]
@@ -619,7 +461,7 @@ def _efficiency_figure(spec: _Spec, table, solver, ax, theory, model: Scenario |
     if eff.empty:
         raise FigureDataError("the table has no successful rows at a noise level > 0 in a mode with a bound")
     fig, ax = _axes(ax)
-    modes = [m for m in _modes(rows) if m in set(eff["mode"])]
+    modes = [m for m in modes_of(rows) if m in set(eff["mode"])]
     styles = {m: MODE_STYLES[i % len(MODE_STYLES)] for i, m in enumerate(modes)}
     for mode in modes:
         ls, marker = styles[mode]
@@ -658,7 +500,7 @@ def _figure(key: str, scenario: str, caption: str, amplitude: str, drawer, optio
 
     def draw(table: pd.DataFrame, solver: str | None = None, ax=None, *, theory="auto",
              scenario: Scenario | None = None) -> Figure:
-        rows = _scenario_rows(table, spec.scenario)
+        rows = scenario_rows(table, spec.scenario)
         model = _model_scenario(rows, scenario) if isinstance(theory, str) or needs_scenario else scenario
         overlay = _overlay(spec, rows, theory, model)
         extra = (model,) if needs_scenario else ()
