@@ -46,9 +46,9 @@ Known limitation
     iterations: the fixed-speed problem has large residuals (the rotation misfit cannot be
     absorbed) and a flat, curved valley in (course, range) along which the Gauss-Newton
     direction needs many halvings. The same crawl appears with no penalty at all, in a
-    fixed-speed Gauss-Newton over (r_x, r_y, course): it is the step-halving Gauss-Newton,
-    not the slack augmentation. Those points end ``MAX_ITERATIONS``; ``ipopt`` and the SQP
-    solvers reach the same constrained optimum there.
+    fixed-speed Gauss-Newton over (r_x, r_y, course) (``benchmarks/fixed_speed_gauss_newton.py``):
+    it is the step-halving Gauss-Newton, not the slack augmentation. Those points end
+    ``MAX_ITERATIONS``; ``ipopt`` and the SQP solvers reach the same constrained optimum there.
 
 Stopping
     Success when the bound (if any) is realized to ``feas_rtol * S_max`` and either the
