@@ -8,6 +8,7 @@
 
 from . import analysis
 from .analysis import crlb, crlb_std, linearized_bias, predicted_speed_error
+from .constraints import Bound, Constraint, UserFunctional, bearing_at, course, offset_at, range_at, speed
 from .dispatch import available_solvers, solve
 from .metrics import PARAMETERS, errors, is_mirror, polar_state
 from .problem import Problem
@@ -17,6 +18,7 @@ from .scenario import Case, Scenario, ScenarioError, builtin_scenarios, load_sce
 __version__ = "0.1.0"
 
 __all__ = [
+    "Bound", "Constraint", "UserFunctional", "bearing_at", "course", "offset_at", "range_at", "speed",
     "Case", "PARAMETERS", "analysis", "crlb", "crlb_std", "linearized_bias", "predicted_speed_error", "Problem", "Result", "Scenario", "ScenarioError", "Status",
     "available_solvers", "builtin_scenarios", "errors", "is_mirror", "load_scenario",
     "polar_state", "solve", "__version__",

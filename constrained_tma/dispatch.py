@@ -9,12 +9,9 @@ import numpy as np
 from .problem import STATE_SIZE, Problem
 from .result import Result, Status
 from .solvers import available_solvers, get_solver
+from .tolerances import FEASIBILITY_RTOL
 
 __all__ = ["solve", "available_solvers", "FEASIBILITY_RTOL"]
-
-# A Result only counts as a success if its speed violation, recomputed from the Problem, is
-# within this fraction of S_max: one acceptance rule for every solver.
-FEASIBILITY_RTOL = 1e-6
 
 
 def _resolve_options(solver, options: dict) -> tuple[np.ndarray | None, dict]:
@@ -60,25 +57,25 @@ def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
                    elapsed, outcome.extras)
 
 
-def feasibility_tolerance(problem: Problem) -> float:
-    """Largest speed violation (L/s) a successful Result may have: ``FEASIBILITY_RTOL * S_max``."""
-    if problem.speed_bounds is None:
-        return float("inf")
-    return FEASIBILITY_RTOL * max(problem.speed_bounds[1], 1e-12)
-
-
 def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras) -> Result:
+    """The Result, with cost and violation recomputed from the Problem (one acceptance rule for
+    every solver: ``problem.max_violation(x) <= FEASIBILITY_RTOL``, violations over each
+    constraint's scale); ``extras["violations"]`` gives each constraint's own, in its unit."""
     x = np.array(x, dtype=float)
+    extras = dict(extras)
     if np.all(np.isfinite(x)):
-        cost, violation = problem.cost(x), problem.speed_violation(x)
+        cost, violation = problem.cost(x), problem.max_violation(x)
+        if problem.constraints:
+            extras["violations"] = dict(zip((c.label for c in problem.constraints),
+                                            problem.violations(x).tolist()))
     else:
         cost, violation = float("nan"), float("nan")
         if status.success:
             status = Status.NUMERICAL_ERROR
     if not np.isfinite(cost) and status.success:
         status = Status.NUMERICAL_ERROR
-    if status.success and violation > feasibility_tolerance(problem):
+    if status.success and not violation <= FEASIBILITY_RTOL:
         status = Status.INFEASIBLE
     x.setflags(write=False)
     return Result(x=x, status=status, iterations=int(iterations), evaluations=int(evaluations),
-                  cost=cost, max_violation=violation, solve_time=elapsed, solver=solver, extras=dict(extras))
+                  cost=cost, max_violation=violation, solve_time=elapsed, solver=solver, extras=extras)

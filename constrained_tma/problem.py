@@ -1,4 +1,4 @@
-"""The problem every solver sees: measured delays, assumed array, weights, speed bounds, x0."""
+"""The problem every solver sees: measured delays, assumed array, weights, constraints, x0."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .constraints import Bound, Constraint, speed as speed_functional
 from .geometry import array_frame
 from .initializer import initial_state
 from .measurement import delays as model_delays
@@ -50,6 +51,21 @@ def check_speed_bounds(speed_min, speed_max=None) -> tuple[float, float] | None:
     return lo, hi
 
 
+def _is_speed(constraint: Constraint) -> bool:
+    return getattr(constraint.q, "name", None) == "speed" and getattr(constraint.q, "kind", None) == "norm"
+
+
+def _unique_labels(constraints: tuple[Constraint, ...]) -> tuple[Constraint, ...]:
+    """Constraints with distinct labels: a repeated label gets ``#2``, ``#3``..."""
+    seen: dict[str, int] = {}
+    out = []
+    for c in constraints:
+        count = seen.get(c.label, 0) + 1
+        seen[c.label] = count
+        out.append(c if count == 1 else dataclasses.replace(c, label=f"{c.label}#{count}"))
+    return tuple(out)
+
+
 @dataclass(frozen=True, eq=False)
 class Problem:
     """Time-delay tracking problem, eqs. (4.1)-(4.4), seen by every solver.
@@ -61,10 +77,13 @@ class Problem:
     sensors : (N, 3, 2) *assumed* sensor positions in units of L.
     sigma : weighting std of the delays in s (residuals are divided by it).
     sound_speed : c in L/s.
-    speed_bounds : ``None`` or ``(S_min, S_max)`` in L/s.
+    speed_bounds : ``None`` or ``(S_min, S_max)`` in L/s: a shorthand that adds (or replaces)
+        ``Constraint(speed(), S_min, S_max)``; afterwards it reads the speed constraint's bounds.
     side : +1 if the contact is known to be to starboard of the array axis, -1 to port.
     x0 : initial state ``[r_x(0), r_y(0), v_x, v_y]``; default: the wavefront-curvature fix
         (eqs. 3.1-3.2) of the first sample on the known side, velocity zero.
+    constraints : ``Constraint`` s, ``lo <= q(x) <= hi`` (eq. 4.8); see
+        :mod:`constrained_tma.constraints`. Bound to this Problem as :attr:`bounds`.
 
     The state is ``x = [r_x(0), r_y(0), v_x, v_y]`` and the contact ``r(t) = r(0) + v t``.
     """
@@ -77,6 +96,7 @@ class Problem:
     speed_bounds: tuple[float, float] | None = None
     side: int = 1
     x0: np.ndarray | None = field(default=None)
+    constraints: tuple[Constraint, ...] = ()
 
     def __post_init__(self):
         times = _frozen_array("times", self.times, (None,))
@@ -89,13 +109,23 @@ class Problem:
         set_("sensors", _frozen_array("sensors", self.sensors, (n, 3, 2)))
         set_("sigma", _positive("sigma", self.sigma))
         set_("sound_speed", _positive("sound_speed", self.sound_speed))
-        set_("speed_bounds", check_speed_bounds(*(self.speed_bounds or (None, None))))
+        constraints = tuple(self.constraints)
+        if not all(isinstance(c, Constraint) for c in constraints):
+            raise ValueError(f"Problem.constraints: expected Constraint objects, got {constraints!r}")
+        given = None if self.speed_bounds is None else tuple(float(b) for b in self.speed_bounds)
+        if given is not None and given != _speed_bounds_of(constraints):
+            speed_bounds = check_speed_bounds(*given)
+            constraints = (*[c for c in constraints if not _is_speed(c)],
+                           Constraint(speed_functional(), *speed_bounds))
+        set_("constraints", _unique_labels(constraints))
+        set_("speed_bounds", _speed_bounds_of(self.constraints))
         if self.side not in (1, -1):
             raise ValueError(f"Problem.side must be +1 (starboard) or -1 (port), got {self.side!r}")
         x0 = self.x0
         if x0 is None:
             x0 = initial_state(self.sensors, self.delays, self.sound_speed, self.side)
         set_("x0", _frozen_array("x0", x0, (STATE_SIZE,)))
+        set_("_bounds", tuple(c.bind(self) for c in self.constraints))
 
     # -- shape ------------------------------------------------------------------
     @property
@@ -104,18 +134,52 @@ class Problem:
         return self.times.size
 
     @property
-    def is_bounded(self) -> bool:
-        return self.speed_bounds is not None
+    def bounds(self) -> tuple[Bound, ...]:
+        """The constraints bound to this Problem (numeric bounds, bound functionals): what solvers read."""
+        return self._bounds
 
     @property
-    def is_equality(self) -> bool:
-        """True when ``S_min == S_max``: the speed is fixed."""
-        return self.speed_bounds is not None and self.speed_bounds[0] == self.speed_bounds[1]
+    def is_bounded(self) -> bool:
+        """True when the Problem has any constraint."""
+        return bool(self.constraints)
+
+    def with_constraints(self, *constraints: Constraint) -> "Problem":
+        """The same problem with exactly these constraints (none: unconstrained)."""
+        return dataclasses.replace(self, constraints=tuple(constraints), speed_bounds=None)
 
     def with_speed_bounds(self, speed_min, speed_max=None) -> "Problem":
-        """The same problem with speed bounds ``(S_min, S_max)`` in L/s; ``(None)``: unbounded."""
+        """The same problem with speed bounds ``(S_min, S_max)`` in L/s, replacing any speed
+        constraint and keeping the others; ``(None)``: no speed constraint."""
         bounds = check_speed_bounds(speed_min, speed_max)
-        return dataclasses.replace(self, speed_bounds=bounds)
+        others = tuple(c for c in self.constraints if not _is_speed(c))
+        if bounds is not None:
+            others = (*others, Constraint(speed_functional(), *bounds))
+        return self.with_constraints(*others)
+
+    def with_known_side(self) -> "Problem":
+        """Adds ``offset_at(0) >= 0`` (starboard, ``side = +1``) or ``<= 0`` (port): the contact's
+        known side of the assumed array axis at t = 0 as a constraint (DESIGN section 5.2)."""
+        from .constraints import offset_at
+
+        side = (0.0, None) if self.side > 0 else (None, 0.0)
+        known = Constraint(offset_at(0.0), *side, label="known side")
+        return self.with_constraints(*[c for c in self.constraints if c.label != "known side"], known)
+
+    # -- constraints ------------------------------------------------------------
+    def constraint_values(self, x) -> np.ndarray:
+        """``q_i(x)`` of every constraint, in its unit (angles on their arc's branch)."""
+        return np.array([b.value(x) for b in self._bounds], dtype=float)
+
+    def violations(self, x) -> np.ndarray:
+        """``max(0, lo_i - q_i, q_i - hi_i)`` of every constraint, in its own unit."""
+        return np.array([b.violation(x) for b in self._bounds], dtype=float)
+
+    def max_violation(self, x) -> float:
+        """Largest violation over the constraint's feasibility scale (dimensionless, 0 if none);
+        see :mod:`constrained_tma.constraints`."""
+        if not self._bounds:
+            return 0.0
+        return float(np.max(self.violations(x) / np.array([b.scale for b in self._bounds])))
 
     # -- model ------------------------------------------------------------------
     def contact_positions(self, x) -> np.ndarray:
@@ -173,14 +237,18 @@ class Problem:
             return np.array([0.0, 0.0, x[2] / s, x[3] / s])
 
     def speed_violation(self, x) -> float:
-        """Violation of the speed bounds, ``max(0, S_min - S, S - S_max)`` in L/s (0 if unbounded)."""
-        if self.speed_bounds is None:
-            return 0.0
-        lo, hi = self.speed_bounds
-        s = self.speed(x)
-        return max(0.0, lo - s, s - hi)
+        """Violation of the speed constraint in L/s (0 without one)."""
+        return float(sum(b.violation(x) for b, c in zip(self._bounds, self.constraints) if _is_speed(c)))
 
     # -- frame ------------------------------------------------------------------
     def reference_frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """Middle sensor, forward axis, starboard normal and spacing of the assumed array at t = 0."""
         return array_frame(self.sensors[0])
+
+
+def _speed_bounds_of(constraints) -> tuple[float, float] | None:
+    """``(S_min, S_max)`` of the (first) speed constraint, ``None`` -> 0 / inf; ``None`` without one."""
+    for c in constraints:
+        if _is_speed(c):
+            return (0.0 if c.lo is None else c.lo, np.inf if c.hi is None else c.hi)
+    return None

@@ -13,7 +13,7 @@ class Status(enum.Enum):
 
     SUCCESS = "Converged."
     MAX_ITERATIONS = "Iteration limit reached before convergence."
-    INFEASIBLE = "Speed bound not realized: the estimate violates its bound beyond tolerance."
+    INFEASIBLE = "Constraint not realized: the estimate violates a bound beyond tolerance."
     STALLED = "Stalled: no decrease of the cost along the search direction before convergence."
     NUMERICAL_ERROR = "Numerical failure: non-finite residuals, Jacobian or step."
     SOLVER_ERROR = "The solver reported an error."
@@ -32,7 +32,9 @@ class Result:
     """Outcome of one solve.
 
     ``cost`` and ``max_violation`` are recomputed from the Problem at ``x``, not taken from
-    the solver. ``iterations`` and ``evaluations`` follow each solver's documented sense
+    the solver. ``max_violation`` is dimensionless: the largest constraint violation over that
+    constraint's feasibility scale (:mod:`constrained_tma.constraints`; for speed, of S_max);
+    ``extras["violations"]`` maps each constraint's label to its violation in its own unit. ``iterations`` and ``evaluations`` follow each solver's documented sense
     (see ``constrained_tma.solvers``). ``solve_time`` is wall time in seconds measured by
     :func:`constrained_tma.solve` around the solver. ``extras`` holds solver-specific
     diagnostics (e.g. the final Lagrange multiplier of ``gauss-newton``).
