@@ -6,61 +6,89 @@ search direction solves ``U g = -Q^T f`` by back substitution (``solve_triangula
 inverse, no normal equations); the step size z starts at 1 and is halved until the
 performance index decreases.
 
-Speed bounds (eqs. 4.9-4.15, A.6-A.8): with ``b(x) = (S_max - S)(S - S_min)``, while the
-bound is violated (``b < 0``) the residual vector gets the row ``sqrt(lambda) b(x)`` and the
-Jacobian the row ``sqrt(lambda) [0, 0, k v_x/S, k v_y/S]``, ``k = 2((S_max + S_min)/2 - S)``.
-The performance index becomes ``PI_c = PI_u + lambda min(b, 0)^2`` (eq. 4.15 with the row
-present only while violated). An equality bound ``S_min = S_max = S*`` gives
-``b = -(S - S*)^2 <= 0``: the row is present at every iterate off ``S*``.
+General bounds (eq. 4.8, eqs. 4.9-4.15 and A.6-A.8 written for any functional q)
+    Every constraint ``lo <= q(x) <= hi`` of ``problem.bounds`` that is violated at an
+    iterate adds one slack row with its own multiplier ``lambda_i``: the residual vector gets
+    ``sqrt(lambda_i) b_i(x)`` and the Jacobian ``sqrt(lambda_i) k_i grad q_i`` (``k = db/dq``),
+    and the performance index becomes ``PI_c = PI_u + sum_i lambda_i b_i^2`` (eq. 4.15 with
+    each row present only while its constraint is violated). Two slack functions:
+
+    - ``slack="paper"``: eq. (4.9), ``b = (hi - q)(q - lo)``, ``k = hi + lo - 2q`` (eq. A.8);
+      a one-sided bound uses ``b = q - lo`` or ``b = hi - q``. An equality ``lo = hi = q*``
+      gives ``b = -(q - q*)^2``: a double root, so the row and its gradient vanish together
+      at the bound, and lambda must grow without limit (to ~1e35 on figure 7a) for the
+      penalty to hold the iterate there.
+    - ``slack="single-root"`` (default): ``b = q - t`` with t the violated bound (q* for an
+      equality), ``k = 1``: a simple root, so the penalty's pull does not fade at the bound
+      and lambda stops growing once the bound is realized to ``feas_rtol`` (a few decades
+      above its start instead of forty).
 
 Lambda schedule
-    The first time the bound is violated at an iterate with ``v != 0``, lambda starts at
-    ``lambda_init * max(PI_u, 1) / b^2`` so that the penalty and the data term weigh alike
-    at that point. After every step that leaves the bound violated by more than
-    ``feas_rtol * S_max``, lambda is multiplied by ``lambda_growth`` (default 10), up to
-    ``lambda_cap`` times its initial value. Once the bound is realized lambda stops growing
-    (values above the realizing one change nothing, as the paper notes).
+    The first time constraint i is violated at an iterate where q_i is differentiable,
+    ``lambda_i`` starts at ``lambda_init * max(PI_u, 1) / b_i^2`` (the penalty and the data
+    weigh alike there; with ``single-root`` ``|b_i|`` is floored at 1e-3 of the constraint's
+    scale so that a grazing first violation does not start it absurdly high). After every
+    step that leaves constraint i violated by more than ``feas_rtol`` of its scale, lambda_i is
+    multiplied by ``lambda_growth`` (10), up to ``lambda_cap`` times its start. Once the bound
+    is realized lambda_i stops growing (values above the realizing one change nothing, as
+    the paper notes).
 
-Zero-velocity start
-    The initial fix has ``v = 0``, where ``grad S = v / S`` is undefined. At such an iterate
-    no constraint row is appended: the first step is the unconstrained Gauss-Newton step,
-    which gives the velocity a direction; the bound enters from the next iterate on. The
-    constraint row is placed first in the QR (rows ordered by weight) so that the heavily
+Curvature of the constraints (``curvature``, default on; not in the paper)
+    The slack row linearizes q and drops its curvature. Near an active bound the term the
+    Gauss-Newton model misses is ``(1/2) g^T (sum_i mu_i Hess q_i) g`` with ``mu_i`` the
+    constraint's multiplier in ``L = PI + sum_i mu_i q_i`` (the pull of the data against the
+    bound, which ``2 lambda_i b_i`` tends to). On figure 7a, where the rotation misfit pulls
+    hard against the speed circle, that term is large, and without it step halving crawls
+    along the circle (36 of 61 points ran out of iterations). The multipliers are estimated
+    from the data gradient, ``mu = -lstsq(A, 2 J^T f)`` over the rows present (A = their
+    gradients), each set to zero where its sign contradicts the violated side (mu >= 0 above
+    an upper bound, <= 0 below a lower one, free for an equality); the positive-semidefinite
+    part of ``(1/2) sum_i mu_i Hess q_i`` (its eigen-decomposition, positive eigenvalues
+    only) enters as extra least-squares rows ``sqrt(w) e^T`` with zero residual, so the step
+    is still one Householder QR. For speed it is the single row
+    ``sqrt(mu / 2S) [0, 0, t_x, t_y]``, t the unit tangent of the velocity.
+
+Second-order correction (``second_order_correction``, default on; not in the paper)
+    A step along a linearized bound leaves the curved constraint surface: across the tangent
+    of the speed circle the speed rises by ``|dv_t|^2 / 2S``. While slack rows are present,
+    each trial point of the halving is moved back onto the rows' linearized values,
+    ``q_i(trial) -> q_i(x) + grad q_i . (trial - x)``, by the least-norm Newton correction
+    ``d = A (A^T A)^-1 (q_lin - q(trial))`` with A the gradients at the trial point
+    (Fletcher's second-order correction). For a norm functional (speed, range) one such step
+    is exact: for speed it rescales the velocity, keeping the course.
+
+The paper's iteration
+    ``slack="paper", curvature=False, second_order_correction=False``. Successes of 61 (median
+    iterations), paper -> default, ``python benchmarks/gauss_newton_study.py``: figure 6a
+    59 (27) -> 61 (8); figure 7a 25 (42) -> 61 (9), the paper's 36 failures ending with lambda
+    at its cap; a figure-8 Monte Carlo subset 17 (42) -> 36 (7) of 36; speed + known side and
+    speed + course arc on the figure-7 grid 79 -> 122 of 122. Inequality grids (6b, 7b): no
+    change, 61 of 61.
+
+Singular points
+    Where ``q_i`` has no gradient (speed and course at ``v = 0``, the initial fix; range and
+    bearing with the contact on the sensor) its row is left out at that iterate: from the
+    zero-velocity start the first step is the unconstrained Gauss-Newton step, which gives
+    the velocity a direction, and the bound enters from the next iterate on. Slack rows are
+    placed before the data rows in the QR (rows ordered by weight), so that a heavily
     weighted row does not spoil the triangular factor.
 
-Second-order correction (``speed_correction``, on by default; not in the paper)
-    The constraint row linearizes S, but a velocity step across the tangent of the speed
-    circle raises S by ``|dv_t|^2 / 2S``. Near an equality bound that curvature term, not
-    lambda, sets the remaining violation: the plain iteration stalls around
-    ``|S - S*| ~ 1e-6 S*`` while lambda runs into its cap. Each trial point of the halving
-    therefore has its speed moved to the linearized value ``S + grad S . dv`` (course kept):
-    Fletcher's second-order correction, applied only while the constraint row is present.
-    ``speed_correction=False`` gives the paper's iteration unchanged. Equality bounds
-    missed / failed solves, without -> with the correction (``benchmarks/gauss_newton_study.py``):
-    figure 6a grid 1/2 -> 0/0 of 61; figure 7a 35/36 -> 0/36; a figure-8 Monte Carlo
-    subset 10/19 -> 0/6 of 36. Inequality grids (6b, 7b) are unaffected: 0 failures.
-
-Known limitation
-    With an equality bound on the rotation grid (figure 7a) the bound is realized at every
-    point, but at about 36 of 61 frequencies the data part has not converged within 50
-    iterations: the fixed-speed problem has large residuals (the rotation misfit cannot be
-    absorbed) and a flat, curved valley in (course, range) along which the Gauss-Newton
-    direction needs many halvings. The same crawl appears with no penalty at all, in a
-    fixed-speed Gauss-Newton over (r_x, r_y, course) (``benchmarks/fixed_speed_gauss_newton.py``):
-    it is the step-halving Gauss-Newton, not the slack augmentation. Those points end
-    ``MAX_ITERATIONS``; ``ipopt`` and the SQP solvers reach the same constrained optimum there.
-
 Stopping
-    Success when the bound (if any) is realized to ``feas_rtol * S_max`` and either the
-    relative decrease of PI over a step is below ``rtol`` or the step is below
-    ``xtol * (1 + |x|)``, or when no halving decreases PI while the linear model predicts a
-    decrease below ``rtol * PI`` (round-off floor of a zero-residual problem). Otherwise
-    ``MAX_ITERATIONS`` after ``max_iterations`` (50, as in the paper), ``INFEASIBLE`` when
-    lambda has reached its cap with the bound still violated, ``STALLED`` when halving
+    Success when every constraint is realized to ``feas_rtol`` of its scale and either the
+    linear model predicts a decrease of PI_c below ``rtol * PI_c`` for the full step (checked
+    before the line search: a stationary point, and the round-off floor of a zero-residual
+    problem), or a full step (z = 1) decreased PI_c by less than ``rtol`` relative, or the
+    step is below ``xtol * (1 + |x|)``. A small decrease after halvings is not taken for
+    convergence (it is a crawl, not a stationary point). Otherwise
+    ``MAX_ITERATIONS`` after ``max_iterations`` (50, as in the paper), ``INFEASIBLE`` when a
+    lambda has reached its cap with its bound still violated, ``STALLED`` when halving
     fails away from a stationary point.
 
 ``iterations`` counts accepted Gauss-Newton steps; ``evaluations`` counts residual
-evaluations (each trial point of the halving, plus the start).
+evaluations (each trial point of the halving, plus the start). ``extras``: ``lambda`` (the
+largest multiplier weight), ``lambdas`` (per label), ``lambda_initial`` (per label),
+``halvings``, ``active`` (labels of the constraints on a bound at the end), ``bound_active``
+(any), ``curvature_rows`` (iterations that used them), ``corrections``.
 """
 
 from __future__ import annotations
@@ -69,14 +97,38 @@ import numpy as np
 from scipy.linalg import solve_triangular
 
 from constrained_tma.result import Status
+from constrained_tma.tolerances import ON_BOUND_RTOL
 
 from .base import Outcome, Solver
 
+SLACKS = ("single-root", "paper")
 
-def slack(speed: float, bounds: tuple[float, float]) -> tuple[float, float]:
-    """Slack function ``b = (S_max - S)(S - S_min)`` of eq. (4.9) and ``k = db/dS`` of eq. (A.8)."""
-    lo, hi = bounds
-    return (hi - speed) * (speed - lo), 2.0 * (0.5 * (hi + lo) - speed)
+
+def paper_slack(q: float, lower: float, upper: float) -> tuple[float, float]:
+    """Slack ``b = (hi - q)(q - lo)`` of eq. (4.9) and ``k = db/dq`` of eq. (A.8); one-sided
+    bounds: ``b = q - lo`` or ``b = hi - q``."""
+    if np.isfinite(lower) and np.isfinite(upper):
+        return (upper - q) * (q - lower), upper + lower - 2.0 * q
+    if np.isfinite(lower):
+        return q - lower, 1.0
+    return upper - q, -1.0
+
+
+def single_root_slack(q: float, lower: float, upper: float) -> tuple[float, float]:
+    """``b = q - t`` with t the violated bound (0 inside the bounds), ``k = 1``."""
+    if q > upper:
+        return q - upper, 1.0
+    if q < lower or lower == upper:
+        return q - lower, 1.0
+    return 0.0, 1.0
+
+
+def _positive_number(name: str, value, minimum: float = 0.0, strict: bool = True) -> None:
+    ok = isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(value, bool) \
+        and np.isfinite(value) and (value > minimum if strict else value >= minimum)
+    if not ok:
+        bound = f"> {minimum:g}" if strict else f">= {minimum:g}"
+        raise ValueError(f"gauss-newton: {name} must be a finite number {bound}, got {value!r}")
 
 
 class GaussNewton(Solver):
@@ -90,40 +142,151 @@ class GaussNewton(Solver):
         "lambda_init": 1.0,
         "lambda_growth": 10.0,
         "lambda_cap": 1e40,
-        "speed_correction": True,
+        "slack": "single-root",
+        "curvature": True,
+        "second_order_correction": True,
     }
 
+    def check(self, problem, options) -> None:
+        for key in ("rtol", "xtol", "feas_rtol", "lambda_init"):
+            _positive_number(key, options[key])
+        _positive_number("lambda_growth", options["lambda_growth"], 1.0, strict=False)
+        _positive_number("lambda_cap", options["lambda_cap"], 1.0, strict=False)
+        halvings = options["max_halvings"]
+        if isinstance(halvings, bool) or not isinstance(halvings, (int, np.integer)) or halvings < 0:
+            raise ValueError(f"gauss-newton: max_halvings must be an integer >= 0, got {halvings!r}")
+        if options["slack"] not in SLACKS:
+            raise ValueError(f"gauss-newton: slack must be one of {', '.join(map(repr, SLACKS))}, "
+                             f"got {options['slack']!r}")
+        for key in ("curvature", "second_order_correction"):
+            if not isinstance(options[key], bool):
+                raise ValueError(f"gauss-newton: {key} must be true or false, got {options[key]!r}")
+        for bound in problem.bounds:
+            if not all(callable(getattr(bound.q, m, None)) for m in ("value", "gradient")):
+                raise ValueError(f"gauss-newton: constraint {bound.label!r} needs value and gradient callables")
+
     def run(self, problem, x0, options) -> Outcome:
-        bounds = problem.speed_bounds
-        feas_tol = options["feas_rtol"] * max(bounds[1], 1e-12) if bounds else np.inf
+        return _Iteration(problem, options).run(x0)
+
+
+class _Iteration:
+    """The Gauss-Newton loop of the module docstring, with its per-constraint state."""
+
+    def __init__(self, problem, options):
+        self.problem, self.options = problem, options
+        self.bounds = problem.bounds
+        self.slack = paper_slack if options["slack"] == "paper" else single_root_slack
+        m = len(self.bounds)
+        self.lam = np.zeros(m)
+        self.lam0 = np.zeros(m)
+        self.halvings = self.corrections = self.curvature_rows = 0
+
+    # -- the augmented system ----------------------------------------------------------------
+    def slack_rows(self, x, f):
+        """Rows present at x: (indices, slacks b, Jacobian rows sqrt(lambda) k grad q, gradients).
+
+        Starts lambda_i at the first violation (see "Lambda schedule")."""
+        index, slacks, rows, grads = [], [], [], []
+        data_cost = None
+        for i, bound in enumerate(self.bounds):
+            q = bound.value(x)
+            b, k = self.slack(q, bound.lower, bound.upper)
+            violated = b < 0.0 if self.options["slack"] == "paper" else b != 0.0
+            if not violated:
+                continue
+            grad = np.asarray(bound.q.gradient(x), dtype=float)
+            if not np.all(np.isfinite(grad)):
+                continue  # singular point: left out at this iterate
+            if self.lam[i] == 0.0:
+                data_cost = float(f @ f) if data_cost is None else data_cost
+                size = b if self.options["slack"] == "paper" else max(abs(b), 1e-3 * bound.scale)
+                self.lam[i] = self.lam0[i] = self.options["lambda_init"] * max(data_cost, 1.0) / size**2
+            index.append(i)
+            slacks.append(b)
+            rows.append(np.sqrt(self.lam[i]) * k * grad)
+            grads.append(grad)
+        return index, np.array(slacks), np.array(rows).reshape(-1, 4), np.array(grads).reshape(-1, 4)
+
+    def penalty(self, x) -> float:
+        """``sum_i lambda_i min(b_i, 0)^2`` (paper) or ``sum_i lambda_i b_i^2`` (single root)."""
+        total = 0.0
+        for i in np.flatnonzero(self.lam):
+            bound = self.bounds[i]
+            b, _ = self.slack(bound.value(x), bound.lower, bound.upper)
+            total += self.lam[i] * (min(b, 0.0) if self.options["slack"] == "paper" else b) ** 2
+        return total
+
+    def curvature(self, x, f, jac, index, grads) -> np.ndarray | None:
+        """Rows ``C`` with ``C^T C`` the PSD part of ``(1/2) sum_i mu_i Hess q_i`` (module docstring)."""
+        mu = -np.linalg.lstsq(grads.T, 2.0 * (jac.T @ f), rcond=None)[0]
+        total = np.zeros((4, 4))
+        for i, mu_i in zip(index, mu):
+            bound = self.bounds[i]
+            q = bound.value(x)
+            if not bound.is_equality and (mu_i > 0.0) != (q > bound.upper):
+                continue  # the data do not pull against the violated side
+            hessian = getattr(bound.q, "hessian", None)
+            h = None if hessian is None else np.asarray(hessian(x), dtype=float)
+            if h is None or not np.all(np.isfinite(h)):
+                continue
+            total += 0.5 * mu_i * h
+        if not np.any(total):
+            return None
+        # Only the part in the tangent space of the rows present matters (their own rows fix the
+        # step across them); for an angle the tangent part is zero, since its level sets are
+        # rays, while its full Hessian is indefinite.
+        basis = np.linalg.qr(grads.T)[0]
+        tangent = np.eye(4) - basis @ basis.T
+        reduced = tangent @ total @ tangent
+        weights, vectors = np.linalg.eigh(0.5 * (reduced + reduced.T))
+        keep = weights > 1e-12 * max(float(np.max(np.abs(weights))), 1e-300)
+        if not np.any(keep) or float(np.max(weights)) <= 0.0:
+            return None
+        return np.sqrt(weights[keep])[:, None] * vectors[:, keep].T
+
+    def correct(self, x, trial, index, grads):
+        """Second-order correction: move the trial point onto the rows' linearized values."""
+        targets = np.array([self.bounds[i].value(x) for i in index]) + grads @ (trial - x)
+        values = np.array([self.bounds[i].value(trial) for i in index])
+        at_trial = np.array([self.bounds[i].q.gradient(trial) for i in index], dtype=float)
+        if not np.all(np.isfinite(at_trial)) or not np.all(np.isfinite(values)):
+            return trial
+        try:
+            shift = at_trial.T @ np.linalg.solve(at_trial @ at_trial.T, targets - values)
+        except np.linalg.LinAlgError:
+            return trial
+        self.corrections += 1
+        return trial + shift
+
+    # -- the loop ---------------------------------------------------------------------------
+    def feasible(self, x) -> bool:
+        return self.problem.max_violation(x) <= self.options["feas_rtol"]
+
+    def run(self, x0) -> Outcome:
+        problem, options = self.problem, self.options
         x = x0.copy()
         f, jac = problem.residuals_and_jacobian(x)
-        evaluations, iterations, halvings = 1, 0, 0
-        lam = lam0 = 0.0
+        evaluations, iterations = 1, 0
         status, detail = Status.MAX_ITERATIONS, ""
-
-        def penalty(x_, lam_):
-            if not bounds or lam_ == 0.0:
-                return 0.0
-            return lam_ * min(slack(problem.speed(x_), bounds)[0], 0.0) ** 2
 
         while iterations < options["max_iterations"]:
             if not (np.all(np.isfinite(f)) and np.all(np.isfinite(jac))):
                 status, detail = Status.NUMERICAL_ERROR, "non-finite residuals or Jacobian"
                 break
-            rows, rhs = jac, f
-            speed = problem.speed(x)
-            if bounds and speed > 0.0:
-                b, k = slack(speed, bounds)
-                if b < 0.0:
-                    if lam == 0.0:
-                        lam = lam0 = options["lambda_init"] * max(float(f @ f), 1.0) / b**2
-                    root = np.sqrt(lam)
-                    rows = np.vstack([root * k * problem.speed_gradient(x), jac])
-                    rhs = np.concatenate([[root * b], f])
-            merit = float(f @ f) + penalty(x, lam)
+            index, slacks, rows, grads = self.slack_rows(x, f) if self.bounds else ([], None, None, None)
+            system, rhs = jac, f
+            if index:
+                system = np.vstack([rows, jac])
+                rhs = np.concatenate([np.sqrt(self.lam[index]) * slacks, f])
+                if options["curvature"]:
+                    extra = self.curvature(x, f, jac, index, grads)
+                    if extra is not None:
+                        self.curvature_rows += 1
+                        system = np.vstack([system, extra])
+                        rhs = np.concatenate([rhs, np.zeros(extra.shape[0])])
+            merit = float(f @ f) + self.penalty(x)
 
-            q, upper = np.linalg.qr(rows)
+            q, upper = np.linalg.qr(system)
             if not np.all(np.diag(upper)):
                 status, detail = Status.NUMERICAL_ERROR, "rank-deficient Jacobian"
                 break
@@ -133,71 +296,71 @@ class GaussNewton(Solver):
                 status, detail = Status.NUMERICAL_ERROR, "non-finite step"
                 break
 
-            correct = options["speed_correction"] and rows is not jac
+            predicted = float(projected @ projected)  # decrease of the linear model over the full step
+            if self.feasible(x) and predicted <= options["rtol"] * merit:
+                status = Status.SUCCESS
+                break
+
+            correct = options["second_order_correction"] and bool(index)
             z, accepted = 1.0, False
             for _ in range(options["max_halvings"] + 1):
                 trial = x + z * step
                 if correct:
-                    trial = _speed_correction(x, trial)
+                    trial = self.correct(x, trial, index, grads)
                 f_trial, jac_trial = problem.residuals_and_jacobian(trial)
                 evaluations += 1
-                merit_trial = float(f_trial @ f_trial) + penalty(trial, lam)
+                merit_trial = float(f_trial @ f_trial) + self.penalty(trial)
                 if np.isfinite(merit_trial) and merit_trial < merit:
                     accepted = True
                     break
                 z *= 0.5
-                halvings += 1
+                self.halvings += 1
             if not accepted:
-                predicted = float(projected @ projected)
-                feasible = problem.speed_violation(x) <= feas_tol
-                if feasible and predicted <= options["rtol"] * merit + 1e-300:
-                    status = Status.SUCCESS
-                else:
-                    status, detail = Status.STALLED, f"no decrease after {options['max_halvings']} halvings"
+                status, detail = Status.STALLED, f"no decrease after {options['max_halvings']} halvings"
                 break
 
             iterations += 1
             change = (merit - merit_trial) / merit if merit > 0 else 0.0
-            step_norm = z * float(np.linalg.norm(step))
+            step_norm = float(np.linalg.norm(trial - x))
             x, f, jac = trial, f_trial, jac_trial
-            if problem.speed_violation(x) > feas_tol:
-                if lam > 0.0 and lam >= lam0 * options["lambda_cap"]:
+            if not self.feasible(x):
+                if self.grow(x):
                     status, detail = Status.INFEASIBLE, "lambda reached its cap"
                     break
-                if lam > 0.0:
-                    lam = min(lam * options["lambda_growth"], lam0 * options["lambda_cap"])
                 continue
-            if change <= options["rtol"] or step_norm <= options["xtol"] * (1.0 + np.linalg.norm(x)) or merit_trial == 0.0:
+            if (change <= options["rtol"] and z == 1.0) or step_norm <= options["xtol"] * (1.0 + np.linalg.norm(x)) or merit_trial == 0.0:
                 status = Status.SUCCESS
                 break
 
-        extras = {"lambda": lam, "lambda_initial": lam0, "halvings": halvings,
-                  "bound_active": _on_bound(problem, x)}
+        return Outcome(x=x, status=status, iterations=iterations, evaluations=evaluations,
+                       extras=self.extras(x, detail))
+
+    def grow(self, x) -> bool:
+        """Grow lambda_i of every constraint still violated beyond ``feas_rtol``; True when one
+        violated constraint's lambda is already at its cap."""
+        capped = False
+        for i, bound in enumerate(self.bounds):
+            if self.lam[i] == 0.0 or bound.violation(x) <= self.options["feas_rtol"] * bound.scale:
+                continue
+            cap = self.lam0[i] * self.options["lambda_cap"]
+            if self.lam[i] >= cap:
+                capped = True
+            self.lam[i] = min(self.lam[i] * self.options["lambda_growth"], cap)
+        return capped
+
+    def extras(self, x, detail: str) -> dict:
+        labels = [b.label for b in self.bounds]
+        active = [b.label for b in self.bounds if _on_bound(b, x)]
+        extras = {"lambda": float(np.max(self.lam, initial=0.0)), "lambdas": dict(zip(labels, self.lam.tolist())),
+                  "lambda_initial": dict(zip(labels, self.lam0.tolist())), "halvings": self.halvings,
+                  "active": active, "bound_active": bool(active), "curvature_rows": self.curvature_rows,
+                  "corrections": self.corrections}
         if detail:
             extras["detail"] = detail
-        return Outcome(x=x, status=status, iterations=iterations, evaluations=evaluations, extras=extras)
+        return extras
 
 
-def _speed_correction(x, trial):
-    """Second-order correction: move the trial speed to its linearized value, keeping its course.
-
-    The constraint row linearizes S, so a step across the speed circle's tangent raises the
-    speed by ``|dv_t|^2 / 2S`` beyond what the row asked for; near the bound that curvature
-    term, not lambda, sets the violation and the iteration stalls. Rescaling the trial
-    velocity to ``S + grad S . dv`` removes it (Fletcher's second-order correction).
-    """
-    v, v_trial = x[2:], trial[2:]
-    s, s_trial = float(np.hypot(*v)), float(np.hypot(*v_trial))
-    s_linear = s + float(v @ (v_trial - v)) / s
-    if s_linear <= 0.0 or s_trial == 0.0:
-        return trial
-    return np.concatenate([trial[:2], v_trial * (s_linear / s_trial)])
-
-
-def _on_bound(problem, x) -> bool:
-    """True when the speed sits on one of its bounds (to 1e-6 S_max)."""
-    if not problem.speed_bounds:
-        return False
-    lo, hi = problem.speed_bounds
-    s = problem.speed(x)
-    return min(abs(s - lo), abs(s - hi)) <= 1e-6 * max(hi, 1e-12)
+def _on_bound(bound, x) -> bool:
+    """True when q sits on one of its bounds (to ON_BOUND_RTOL of its scale)."""
+    q = bound.value(x)
+    return min(abs(q - bound.lower), abs(q - bound.upper)) <= ON_BOUND_RTOL * bound.scale

@@ -1,4 +1,5 @@
-"""The paper's estimator: recovery, the DESIGN reference values, the paper's claims, speed bounds."""
+"""The paper's estimator: recovery, the DESIGN reference values, the paper's claims, bounds,
+the improved iteration (single-root slack, constraint curvature) against the paper's."""
 
 import functools
 
@@ -67,8 +68,8 @@ def grid_results(model, amplitude, mode):
 
 def bound_realized(problem, x):
     lo, hi = problem.speed_bounds
-    s = problem.speed(x)
-    if problem.is_equality:
+    s = float(np.hypot(x[2], x[3]))
+    if lo == hi:
         return abs(s - hi) <= 1e-6 * hi
     return lo * (1 - 1e-6) <= s <= hi * (1 + 1e-6)
 
@@ -93,21 +94,92 @@ def test_constrained_grids_realize_their_bounds(figure):
     assert misses == [], f"figure {figure}: {len(misses)} points miss their bound: {misses}"
 
 
-# On the rotation grid with an equality bound the fixed-speed problem has large residuals and a
-# flat, curved valley: the step-halving Gauss-Newton realizes the bound but does not converge
-# at every point within the paper's 50 iterations (solvers/gauss_newton.py, "Known
-# limitation"). The strict xfail records it and fails as soon as the limitation is lifted.
-EQUALITY_LIMITATION = pytest.mark.xfail(strict=True, reason="step-halving Gauss-Newton crawls in the "
-                                        "fixed-speed valley of the rotation grid (see solvers/gauss_newton.py)")
-
-
-@pytest.mark.parametrize("figure", [pytest.param(f, marks=EQUALITY_LIMITATION) if f == "7a" else f for f in GRIDS])
+@pytest.mark.parametrize("figure", list(GRIDS))
 def test_constrained_grids_converge(figure):
     results = grid_results(*GRIDS[figure])
     failed = [(round(f, 3), r.status.name) for f, _, r, _ in results if not r.success]
-    for _, _, r, _ in results:
-        assert r.success or r.status in (ctma.Status.MAX_ITERATIONS, ctma.Status.INFEASIBLE, ctma.Status.STALLED)
     assert failed == [], f"figure {figure}: {len(failed)} points did not converge: {failed}"
+
+
+# The issue's bar for the default iteration on the paper's hardest grids.
+GRID_SUCCESS_AT_BEST = 59        # of 61 points, at the best cost of any solver to COST_RTOL
+COST_RTOL = 1e-6
+MEDIAN_ITERATIONS = 15
+OTHER_SOLVERS = [name for name in ("sqp-box", "sqp-soc", "scipy-slsqp") if name in ctma.available_solvers()]
+
+
+@pytest.mark.parametrize("figure", ["6a", "7a"])
+def test_equality_grids_reach_the_best_solvers_cost(figure):
+    """Costs against other methods (SQP with a box or cone step, SLSQP), not gauss-newton itself."""
+    results = grid_results(*GRIDS[figure])
+    at_best = 0
+    for f, problem, res, _ in results:
+        others = [ctma.solve(problem, name) for name in OTHER_SOLVERS]
+        costs = [r.cost for r in others if r.success] + ([res.cost] if res.success else [])
+        at_best += res.success and res.cost <= min(costs) * (1.0 + COST_RTOL)
+    assert at_best >= GRID_SUCCESS_AT_BEST, f"figure {figure}: {at_best} of {len(results)} at the best cost"
+    assert np.median([r.iterations for _, _, r, _ in results]) <= MEDIAN_ITERATIONS
+
+
+PAPER = {"slack": "paper", "curvature": False, "second_order_correction": False}
+
+
+@pytest.mark.parametrize("name", ["paper-fig3", "aft-crossing", "port-side"])
+@pytest.mark.parametrize("options", [PAPER, {}], ids=["paper", "default"])
+def test_both_iterations_recover_the_truth_under_a_true_equality(name, options):
+    """Noise-free straight array, equality at the true speed: the truth is the constrained
+    optimum (zero residual, on the bound), whichever iteration reaches it."""
+    case = straight_scenario(name).realize()
+    speed = float(np.hypot(*case.truth[2:]))
+    res = ctma.solve(case.problem.with_speed_bounds(speed, speed), "gauss-newton", **options)
+    assert res.success, res.message
+    np.testing.assert_allclose(res.x, case.truth, rtol=1e-6, atol=1e-6 * np.abs(case.truth).max())
+
+
+def test_paper_iteration_is_the_one_the_figure_7a_limitation_was_measured_with():
+    """The paper's iteration (double-root equality slack, no curvature) still crawls on figure 7a:
+    lambda runs to its cap while the bound is missed (the diagnosis of the issue)."""
+    f, problem = 1.0, figure_scenario("rotation", 5e-3).realize(frequency=1.0).modes["equality"]
+    paper = ctma.solve(problem, "gauss-newton", **PAPER)
+    default = ctma.solve(problem, "gauss-newton")
+    assert not paper.success and paper.status in (ctma.Status.INFEASIBLE, ctma.Status.MAX_ITERATIONS)
+    assert default.success and default.iterations <= MEDIAN_ITERATIONS
+    # lambda: the default stops growing a few decades above its start, the paper's does not.
+    start = default.extras["lambda_initial"]["speed"]
+    assert default.extras["lambdas"]["speed"] <= 1e12 * start
+    assert paper.extras["lambdas"]["speed"] >= 1e20 * paper.extras["lambda_initial"]["speed"]
+
+
+def test_curvature_row_of_a_speed_bound_is_the_closed_form():
+    """For speed, the PSD part of (mu/2) Hess S is the single row sqrt(mu / 2S) [0, 0, t]."""
+    from constrained_tma.solvers.gauss_newton import GaussNewton, _Iteration
+
+    case = figure_scenario("rotation", 5e-3).realize(frequency=1.0)
+    problem = case.modes["equality"]
+    x = np.array([*case.truth[:2], 1.3 * case.truth[2], 0.9 * case.truth[3]])
+    f, jac = problem.residuals_and_jacobian(x)
+    iteration = _Iteration(problem, {**GaussNewton.defaults})
+    index, _, _, grads = iteration.slack_rows(x, f)
+    rows = iteration.curvature(x, f, jac, index, grads)
+    v = x[2:]
+    s = float(np.hypot(*v))
+    grad_s = np.array([0.0, 0.0, *(v / s)])
+    grad_pi = 2.0 * jac.T @ f
+    mu = -float(grad_pi @ grad_s)                       # |grad S| = 1
+    tangent = np.array([0.0, 0.0, -v[1] / s, v[0] / s])
+    if mu <= 0.0:
+        assert rows is None
+    else:
+        expected = (mu / (2.0 * s)) * np.outer(tangent, tangent)
+        np.testing.assert_allclose(rows.T @ rows, expected, rtol=1e-8, atol=1e-12 * np.abs(expected).max())
+
+
+def test_options_are_checked_before_solving():
+    problem = ctma.load_scenario("fig6").realize().modes["equality"]
+    for bad in ({"lambda_growth": 0.1}, {"rtol": -1.0}, {"slack": "double"}, {"curvature": "yes"},
+                {"max_halvings": -1}, {"lambda_init": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            ctma.solve(problem, "gauss-newton", **bad)
 
 
 def test_inequality_estimate_equals_unconstrained_inside_the_bounds():
