@@ -260,7 +260,9 @@ class _Iteration:
 
     # -- the loop ---------------------------------------------------------------------------
     def feasible(self, x) -> bool:
-        return self.problem.max_violation(x) <= self.options["feas_rtol"]
+        """Every constraint realized to ``feas_rtol`` of its scale."""
+        tol = self.options["feas_rtol"]
+        return all(b.violation(x) <= tol * b.scale for b in self.bounds)
 
     def run(self, x0) -> Outcome:
         problem, options = self.problem, self.options
@@ -268,6 +270,7 @@ class _Iteration:
         f, jac = problem.residuals_and_jacobian(x)
         evaluations, iterations = 1, 0
         status, detail = Status.MAX_ITERATIONS, ""
+        feasible = self.feasible(x)
 
         while iterations < options["max_iterations"]:
             if not (np.all(np.isfinite(f)) and np.all(np.isfinite(jac))):
@@ -297,7 +300,7 @@ class _Iteration:
                 break
 
             predicted = float(projected @ projected)  # decrease of the linear model over the full step
-            if self.feasible(x) and predicted <= options["rtol"] * merit:
+            if feasible and predicted <= options["rtol"] * merit:
                 status = Status.SUCCESS
                 break
 
@@ -323,7 +326,8 @@ class _Iteration:
             change = (merit - merit_trial) / merit if merit > 0 else 0.0
             step_norm = float(np.linalg.norm(trial - x))
             x, f, jac = trial, f_trial, jac_trial
-            if not self.feasible(x):
+            feasible = self.feasible(x)
+            if not feasible:
                 if self.grow(x):
                     status, detail = Status.INFEASIBLE, "lambda reached its cap"
                     break
