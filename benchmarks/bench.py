@@ -6,6 +6,12 @@ Jacobian, and IPOPT's build cost against its per-solve overhead once built.
 
     python benchmarks/bench.py [--repeats 3] [--solvers gauss-newton ipopt ...]
 
+Then general bounds (eq. 4.8) per solver on every 4th frequency of the figure-6 and figure-7
+grids: a course arc of 4 deg about the true course, an upper bound on the range at the end of the
+window (1% inside the true one: a cone for ``sqp-soc``), speed within 10% plus the course arc,
+and the speed equality plus the known side; median time as a ratio to ``scipy-slsqp`` in the same
+run, median iterations, success, and the share of points at the best cost of any solver (1e-6).
+
 Solvers are interleaved case by case and the fastest of ``--repeats`` solves is kept, so the
 shared machine's load falls on every solver alike; compare the ratios, not the absolute times.
 """
@@ -75,6 +81,44 @@ def gauss_newton_vs_least_squares(cases, repeats):
           f"scipy least_squares(trf) {med_sp:.2f} ms, ratio {med_gn / med_sp:.2f}, max cost gap {max(gap):.1e}")
 
 
+def general_bound_problems(scenario, every: int = 4) -> dict[str, list]:
+    """The general-bound modes of the module docstring at every ``every``-th frequency."""
+    out: dict[str, list] = {}
+    for f in scenario.frequencies[::every]:
+        case = scenario.realize(frequency=f)
+        p, truth = case.problem, ctma.polar_state(case.truth, case.problem)
+        s, c = truth["speed"], truth["course"]
+        end = float(p.times[-1])
+        r_end = float(np.hypot(*(case.truth[:2] + end * case.truth[2:] - p.sensors[-1, 1])))
+        arc = ctma.Constraint(ctma.course(), c - 2.0, c + 2.0)
+        modes = {"course arc": p.with_constraints(arc),
+                 "range(T) upper": p.with_constraints(ctma.Constraint(ctma.range_at(end), None, 0.99 * r_end)),
+                 "speed+course": p.with_constraints(ctma.Constraint(ctma.speed(), 0.9 * s, 1.1 * s), arc),
+                 "equality+side": p.with_speed_bounds(s, s).with_known_side()}
+        for mode, problem in modes.items():
+            out.setdefault(mode, []).append(problem)
+    return out
+
+
+def general_bound_table(solvers, repeats):
+    solvers = [name for name in solvers if name != "scipy-lsq"]
+    print(f"\ngeneral bounds: every 4th frequency of the figure-6 and figure-7 grids, fastest of {repeats}")
+    print(f"{'mode':<22}{'solver':<14}{'median ms':>10}{'ratio':>8}{'median it':>10}{'success':>9}{'at best':>9}")
+    for scenario in ("fig6", "fig7"):
+        for mode, problems in general_bound_problems(ctma.load_scenario(scenario)).items():
+            results = {name: [fastest(lambda: ctma.solve(p, name), repeats)[0] for p in problems] for name in solvers}
+            best = [min((results[n][i].cost for n in solvers if results[n][i].success), default=np.nan)
+                    for i in range(len(problems))]
+            base = statistics.median(r.solve_time for r in results.get(CONSTRAINED_BASELINE, results[solvers[0]]))
+            for name in solvers:
+                rs = results[name]
+                ms = statistics.median(r.solve_time for r in rs) * 1e3
+                at_best = np.mean([r.success and r.cost <= b * (1 + 1e-6) for r, b in zip(rs, best)])
+                print(f"{scenario + ' ' + mode:<22}{name:<14}{ms:>10.2f}{ms / (base * 1e3):>8.2f}"
+                      f"{statistics.median(r.iterations for r in rs):>10.0f}"
+                      f"{np.mean([r.success for r in rs]):>9.2f}{at_best:>9.2f}")
+
+
 def ipopt_overhead(scenario):
     from constrained_tma.solvers import casadi_
 
@@ -106,6 +150,7 @@ def main(argv=None) -> None:
                 ctma.solve(cases[0].modes[mode], name)
     solver_table(cases, scenario.mode_names, solvers, args.repeats)
     gauss_newton_vs_least_squares(cases, args.repeats)
+    general_bound_table(solvers, args.repeats)
     if "ipopt" in solvers:
         ipopt_overhead(scenario)
 

@@ -34,8 +34,9 @@ class Result:
     ``cost`` and ``max_violation`` are recomputed from the Problem at ``x``, not taken from
     the solver. ``max_violation`` is dimensionless: the largest constraint violation over that
     constraint's feasibility scale (:mod:`constrained_tma.constraints`; for speed, of S_max);
-    ``extras["violations"]`` maps each constraint's label to its violation in its own unit. ``iterations`` and ``evaluations`` follow each solver's documented sense
-    (see ``constrained_tma.solvers``). ``solve_time`` is wall time in seconds measured by
+    ``extras["violations"]`` maps each constraint's label to its violation in its own unit.
+    ``iterations`` and ``evaluations`` follow each solver's documented sense (see
+    ``constrained_tma.solvers``). ``solve_time`` is wall time in seconds measured by
     :func:`constrained_tma.solve` around the solver. ``extras`` holds solver-specific
     diagnostics (e.g. the final Lagrange multiplier of ``gauss-newton``).
     """
