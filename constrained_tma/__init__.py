@@ -6,7 +6,19 @@
 >>> ctma.errors(res.x, case.truth, case.problem)  # doctest: +SKIP
 """
 
-from . import analysis
+import pathlib as _pathlib
+
+# The solvers and the built-in scenarios live in top-level folders of a source checkout, which
+# setuptools installs as constrained_tma.solvers / constrained_tma.scenarios (package-dir in
+# pyproject.toml). When this package is imported from the checkout itself (the checkout root on
+# sys.path ahead of an installed copy, as when Python runs there after `pip install .`), the same
+# mapping is made here, so the import works from the checkout root too.
+_checkout = _pathlib.Path(__file__).resolve().parent.parent
+if not (_pathlib.Path(__file__).parent / "solvers").is_dir() and (_checkout / "solvers" / "__init__.py").is_file() \
+        and (_checkout / "pyproject.toml").is_file():
+    __path__.append(str(_checkout))
+
+from . import analysis  # noqa: E402 (after the path mapping above)
 from .analysis import crlb, crlb_std, linearized_bias, predicted_speed_error
 from .constraints import Bound, Constraint, UserFunctional, bearing_at, course, offset_at, range_at, speed
 from .dispatch import available_solvers, solve
@@ -19,7 +31,8 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Bound", "Constraint", "UserFunctional", "bearing_at", "course", "offset_at", "range_at", "speed",
-    "Case", "PARAMETERS", "analysis", "crlb", "crlb_std", "linearized_bias", "predicted_speed_error", "Problem", "Result", "Scenario", "ScenarioError", "Status",
+    "Case", "PARAMETERS", "analysis", "crlb", "crlb_std", "linearized_bias", "predicted_speed_error",
+    "Problem", "Result", "Scenario", "ScenarioError", "Status",
     "available_solvers", "builtin_scenarios", "errors", "is_mirror", "load_scenario",
     "polar_state", "solve", "__version__",
 ]

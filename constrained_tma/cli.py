@@ -2,8 +2,14 @@
 
 Bad input (an unknown scenario, solver or figure, a malformed scenario file, an unreachable
 Dask scheduler, an output that holds another set-up) gives a one-line message on stderr and
-exit status 2, never a traceback. An interrupted sweep exits with 130; the rows of its
-finished batches are saved, and rerunning the same command resumes it.
+exit status 2, never a traceback (a malformed ``[[constraint]]`` table: one line naming the
+file, the table and the key). An interrupted sweep exits with 130; the rows of its finished
+batches are saved, and rerunning the same command resumes it.
+
+Modes are the scenario's constraint labels, any of them: ``solve`` prints each mode's
+constraints, ``compare`` lists them, and ``figure ratio --mode LABEL`` draws the generic
+ratio figure of any mode (figures 6a-7b keep the paper's ``equality`` and ``inequality``).
+Plain-text tables are :mod:`constrained_tma.cli_text`.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from pathlib import Path
 
 from . import harness
 from .executors import DEFAULT_DASK_TIMEOUT_S, make_executor
+from .cli_text import format_table, frame_text, plain
 from .scenario import Scenario, load_scenario
 from .storage import read_provenance, read_table
 
@@ -37,46 +44,6 @@ class _Parser(argparse.ArgumentParser):
 def _say(message: str) -> None:
     """A one-line note or error on stderr."""
     print(" ".join(str(message).split()), file=sys.stderr)
-
-
-# -- text output ----------------------------------------------------------------------------
-def _cell(value) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "-"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
-
-
-def format_table(headers, rows) -> str:
-    """A plain text table: numbers right-aligned, text left-aligned, NaN as ``-``."""
-    cells = [[_cell(v) for v in row] for row in rows]
-    def is_number(v):
-        return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-    numeric = [all(is_number(row[i]) or row[i] is None for row in rows) and any(is_number(row[i]) for row in rows)
-               for i in range(len(headers))]
-    widths = [max([len(str(h)), *(len(r[i]) for r in cells)]) for i, h in enumerate(headers)]
-
-    def line(values):
-        return "  ".join(v.rjust(w) if num else v.ljust(w) for v, w, num in zip(values, widths, numeric)).rstrip()
-
-    return "\n".join([line([str(h) for h in headers]), line(["-" * w for w in widths]), *map(line, cells)])
-
-
-def _frame_text(frame) -> str:
-    return format_table(list(frame.columns), [[_plain(v) for v in row] for row in frame.itertuples(index=False)])
-
-
-def _plain(value):
-    """numpy scalars as Python ones (for the table cells and JSON); NaN and inf as None."""
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 # -- shared arguments -----------------------------------------------------------------------
@@ -154,7 +121,7 @@ def cmd_solve(args) -> int:
     point = harness.Realization(frequency, amplitude, args.run, tuple((m, solver) for m in scenario.mode_names))
     rows = harness.solve_realization(scenario, point, seed=args.seed)
     if args.json:
-        print(json.dumps([{k: _plain(v) for k, v in row.items()} for row in rows], indent=1))
+        print(json.dumps([{k: plain(v) for k, v in row.items()} for row in rows], indent=1))
         return 0
     first = rows[0]
     print(f"{scenario.name}: f_n = {frequency:g}, amplitude = {amplitude:g}, phase = {first['phase_deg']:g} deg, "
@@ -164,6 +131,9 @@ def cmd_solve(args) -> int:
         table.append([row["mode"], "estimate", *(row[f"est_{q}"] for q in _POLAR), row["iterations"], row["status"]])
         table.append(["", "error", *(row[f"err_{q}"] for q in _POLAR), None, ""])
     print(format_table(["mode", "", *_POLAR_HEADERS, "iterations", "status"], table))
+    for row in rows:
+        if row["constraints"]:
+            print(f"{row['mode']}: {row['constraints']}")
     for row in rows:
         if not row["success"]:
             print(f"{row['mode']}: {row['message']}")
@@ -192,21 +162,34 @@ def _figures_module():
     return figures
 
 
-def cmd_figure(args) -> int:
-    figures = _figures_module()
-    if args.name not in figures.FIGURES:
-        raise ValueError(f"unknown figure {args.name!r}; available: {', '.join(figures.FIGURES)}")
-    scenario_name, draw = figures.FIGURES[args.name]
-    solvers = _solver_names(args)
-    scenario = None
+def _figure_table(args, scenario_name: str | None, solvers):
+    """(table, scenario) a figure draws: ``--from`` TABLE (and the scenario recorded with it), or
+    a sweep now of ``--scenario`` (default the figure's built-in ``scenario_name``)."""
     if args.table:
         table = read_table(args.table)
         recorded = (read_provenance(args.table) or {}).get("scenario")
-        scenario = Scenario.from_dict(recorded, source=f"{args.table} (provenance)") if recorded else None
-    else:
-        scenario = _scenario(args, scenario_name)
-        with _executor(args) as executor:
-            table = _sweep(args, scenario, solvers or [DEFAULT_SOLVER], executor)
+        return table, Scenario.from_dict(recorded, source=f"{args.table} (provenance)") if recorded else None
+    name = args.scenario or scenario_name
+    if name is None:
+        raise ValueError(f"figure {args.name}: give the sweep table (--from TABLE) or the scenario to sweep "
+                         "(--scenario NAME_OR_TOML)")
+    scenario = _scenario(args, name)
+    with _executor(args) as executor:
+        return _sweep(args, scenario, solvers or [DEFAULT_SOLVER], executor), scenario
+
+
+def cmd_figure(args) -> int:
+    figures = _figures_module()
+    names = [*figures.FIGURES, figures.RATIO_FIGURE]
+    if args.name not in names:
+        raise ValueError(f"unknown figure {args.name!r}; available: {', '.join(names)}")
+    generic = args.name == figures.RATIO_FIGURE
+    if args.mode is not None and not generic:
+        raise ValueError(f"--mode names the mode of the generic ratio figure; {args.name} draws its own "
+                         f"modes (for another mode: ctma figure {figures.RATIO_FIGURE} --mode {args.mode})")
+    scenario_name, draw = (None, None) if generic else figures.FIGURES[args.name]
+    solvers = _solver_names(args)
+    table, scenario = _figure_table(args, scenario_name, solvers)
     solver = solvers[0] if solvers and len(solvers) == 1 else None
     if solvers and len(solvers) > 1:
         table = table[table["solver"].isin(solvers)]
@@ -215,8 +198,11 @@ def cmd_figure(args) -> int:
         table = table[[math.isclose(v, args.delay_std, rel_tol=1e-9) for v in table["delay_std_s"]]]
         if table.empty:
             raise ValueError(f"--delay-std {args.delay_std:g}: not in the table (it holds {', '.join(f'{v:g}' for v in levels)})")
-    figure = draw(table, solver=solver, scenario=scenario)
-    out = Path(args.out or f"{args.name}.png")
+    if generic:
+        figure = figures.draw_ratio(table, args.mode, solver=solver, scenario=scenario)
+    else:
+        figure = draw(table, solver=solver, scenario=scenario)
+    out = Path(args.out or f"{args.name if not generic or args.mode is None else 'ratio_' + args.mode}.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, bbox_inches="tight")
     print(out)
@@ -229,7 +215,8 @@ def _comparison(table) -> str:
     summary = summarize(table)
     keep = [c for c in summary.columns if c in ("solver", "mode", "tasks") or
             c.startswith(("success", "median time", "median iterations", "RMS", "mirrors"))]
-    return _frame_text(summary[keep or list(summary.columns)])
+    keep += ["constraints"] if "constraints" in summary.columns else []  # last: the one long, free-text column
+    return frame_text(summary[keep or list(summary.columns)])
 
 
 def cmd_compare(args) -> int:
@@ -329,10 +316,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_executor_arguments(p)
     p.set_defaults(handler=cmd_sweep)
 
-    p = sub.add_parser("figure", help="draw one of the paper's figures (fig4 ... fig9b) or the efficiency plot")
-    p.add_argument("name", help="figure name: fig4, fig5, fig6a, fig6b, fig7a, fig7b, fig8, fig9a, fig9b, efficiency")
+    p = sub.add_parser("figure", help="draw one of the paper's figures (fig4 ... fig9b), the efficiency plot, "
+                       "or the ratio figure of any mode")
+    p.add_argument("name", help="figure name: fig4, fig5, fig6a, fig6b, fig7a, fig7b, fig8, fig9a, fig9b, efficiency, "
+                   "or ratio (constrained / unconstrained |error| of any mode, see --mode)")
     p.add_argument("--from", dest="table", metavar="TABLE",
-                   help="sweep table to draw from (default: run the figure's scenario now)")
+                   help="sweep table to draw from (default: run the scenario now, see --scenario)")
+    p.add_argument("--scenario", metavar="NAME_OR_TOML",
+                   help="scenario to sweep when there is no --from (default: the figure's built-in; ratio needs one)")
+    p.add_argument("--mode", metavar="LABEL",
+                   help="ratio figure: the mode to draw, any [[constraint]] label (default: the table's only one)")
     _add_solver_argument(p, f"solver to show (default {DEFAULT_SOLVER} when sweeping now)")
     p.add_argument("--out", metavar="FILE", help="image file (default NAME.png; .svg, .pdf also work)")
     p.add_argument("--delay-std", dest="delay_std", type=float, metavar="SECONDS",

@@ -1,225 +1,71 @@
-"""The paper's figures 4-9 (DESIGN section 4) and the efficiency figure, drawn from the sweep table.
+"""The paper's figures 4-9 (DESIGN section 4), the efficiency figure, and the generic ratio
+figure, drawn from the sweep table.
 
-Every draw function has the signature
-``draw(table, solver=None, ax=None, *, theory="auto", scenario=None)`` and returns the
-:class:`matplotlib.figure.Figure` it drew on. It takes its simulated data from the long sweep
-table (one row per scenario, solver, mode, frequency, amplitude, noise level and run: the
-contract the harness writes), never re-runs a solver, and never calls ``plt.show()``: figures
-are built with :class:`matplotlib.figure.Figure`, which needs no pyplot state and no display.
+Every paper figure's draw function has the signature
+``draw(table, solver=None, ax=None, *, theory="auto", scenario=None)``; the generic ratio
+figure's is ``draw_ratio(table, mode=None, solver=None, ax=None, *, theory="auto",
+scenario=None)``. Each returns the :class:`matplotlib.figure.Figure` it drew on. It takes its
+simulated data from the long sweep table (one row per scenario, solver, mode, frequency,
+amplitude, noise level and run: the contract the harness writes), never re-runs a solver, and
+never calls ``plt.show()``: figures are built with :class:`matplotlib.figure.Figure`, which
+needs no pyplot state and no display.
 
 Rows whose ``success`` is False are left out of every mean and ratio; a frequency with no
 successful row is a NaN point (a gap in the curve), not a line bridged over it. The paper's
 figures show one noise level; a table holding several is refused (select one).
 
+Modes
+    Figures 6a/6b/7a/7b show the paper's modes ``equality`` and ``inequality``; figures 8,
+    9a, 9b every mode of the table. Any other mode (a user's ``[[constraint]]`` label: course,
+    range, bearing bounds, the known side, any mix) is drawn by the generic ratio figure
+    (:func:`draw_ratio`), the ratios of figures 6, 7 for that mode, titled by its constraints
+    (the table's ``constraints`` column). :func:`save_figures` draws it for every such mode.
+
 Theory beside simulation
     ``theory`` is the hook for analytic overlays, a dict ``name -> curve`` drawn as dashed
     lines labelled ``"theory: name"``. A curve is an ``(x, y)`` pair (a black line) or a
     :class:`TheoryCurve` (coloured as the amplitude or mode it belongs to, or drawn as a band
-    around a simulated mean). The default ``"auto"`` computes the figure's overlays with
-    :mod:`constrained_tma.theory` from ``scenario`` -- by default the built-in scenario named in
-    the table, if the table's true state and noise levels match it (pass ``scenario=`` for a
-    table swept from a modified copy) -- never from a solver: figures 4, 5 the first-order
-    speed error, 8 the Cramer-Rao std of speed, 9a the first-order range-bias ratio and 9b the
-    Cramer-Rao range-variance ratio (speed-fixed / unconstrained bound), the efficiency figure
-    the second-order speed prediction. ``theory=None`` draws none.
+    around a simulated mean). The default ``"auto"`` computes the figure's overlays
+    (:mod:`constrained_tma.figure_overlays`) from ``scenario`` -- by default the built-in
+    scenario named in the table, if the table's true state and noise levels match it (pass
+    ``scenario=`` for a table swept from a modified copy). ``theory=None`` draws none.
+
+The drawing itself lives in one module per figure family: :mod:`~constrained_tma.figure_speed`
+(4, 5), :mod:`~constrained_tma.figure_ratios` (6, 7 and the generic ratio figure),
+:mod:`~constrained_tma.figure_monte_carlo` (8, 9) and :mod:`~constrained_tma.figure_efficiency`;
+what they share is in :mod:`~constrained_tma.figure_common`.
 """
 
 from __future__ import annotations
 
 import re
 import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.ticker import FormatStrFormatter, NullFormatter
 
-from . import theory as _theory
-from .figure_data import (ANGLE_FLOOR_DEG, RATIO_FLOOR_RTOL, FigureDataError, constrained_modes, error_ratios,
-                          mode_rows, modes_of, one_noise_level, one_solver, range_error_ratios, scenario_rows,
-                          speed_sensitivity, speed_statistics)
-from .metrics import PARAMETERS
-from .scenario import UNCONSTRAINED, Scenario
+from .figure_common import SPECS, Spec, TheoryCurve
+from .figure_data import FigureDataError, constrained_modes, scenario_rows
+from .figure_efficiency import efficiency_figure
+from .figure_monte_carlo import range_ratio_figure, speed_figure
+from .figure_overlays import figure_theory, model_scenario
+from .figure_ratios import improvement_figure, ratio_figure
+from .figure_speed import sensitivity_figure
+from .scenario import Scenario
 
 __all__ = [
-    "FIGURES", "OVERLAY_FIGURES", "FigureDataError", "TheoryCurve", "figure_theory", "draw_fig4", "draw_fig5", "draw_fig6a", "draw_fig6b", "draw_fig7a", "draw_fig7b",
-    "draw_fig8", "draw_fig9a", "draw_fig9b", "draw_efficiency", "save_figures",
+    "FIGURES", "OVERLAY_FIGURES", "RATIO_FIGURE", "FigureDataError", "TheoryCurve", "figure_theory", "draw_fig4",
+    "draw_fig5", "draw_fig6a", "draw_fig6b", "draw_fig7a", "draw_fig7b", "draw_fig8", "draw_fig9a", "draw_fig9b",
+    "draw_efficiency", "draw_ratio", "paper_modes", "ratio_modes", "ratio_stem", "save_figures",
 ]
-
-FLOOR_TEXT = ("masked where unconstrained |error| <= floor:\n"
-              f"range {RATIO_FLOOR_RTOL:g} R_true, speed {RATIO_FLOOR_RTOL:g} S_true, "
-              f"bearing/course {ANGLE_FLOOR_DEG:.2g} deg (1 µrad)")
-
-PARAMETER_COLORS = {"range": "tab:blue", "bearing": "tab:orange", "speed": "tab:green", "course": "tab:red"}
-MODE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink")
-AMPLITUDE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
-                    "tab:pink", "tab:gray", "tab:olive", "tab:cyan")
-SOLVER_STYLES = (("-", "o"), ("--", "s"), (":", "^"), ("-.", "D"), ((0, (5, 1)), "v"), ((0, (1, 1)), "x"))
-AMPLITUDE_STYLES = ("-", "--", ":", "-.")
-FIGSIZE = (7.0, 4.5)
-DPI = 150
-F_LABEL = "normalized frequency $f_n$ (cycles per window $N T$)"
-NOISE_LABEL = r"delay noise std $\sigma$ (s)"
-THEORY_STYLE = dict(ls=(0, (5, 2)), lw=2.0, alpha=0.8, zorder=3)  # dashes unlike any solver line style; on top
-# Two lines, the quantity then the ratio, so that the label fits the axes height.
-RATIO_LABEL = "{} ratio\nconstrained / unconstrained (dimensionless)"
-
-
-@dataclass(frozen=True)
-class TheoryCurve:
-    """An analytic overlay: ``y`` against ``x`` (f_n; the noise std in the efficiency figure).
-
-    Drawn dashed in the colour of ``mode``, else of ``amplitude``, else of ``parameter``, else
-    black. ``spread``: ``y`` is a standard deviation, drawn as the band mean +- y around the
-    simulated mean of ``mode`` (figure 8).
-    """
-
-    x: np.ndarray = field(default_factory=lambda: np.empty(0))
-    y: np.ndarray = field(default_factory=lambda: np.empty(0))
-    amplitude: float | None = None
-    mode: str | None = None
-    parameter: str | None = None
-    spread: bool = False
-
-
-@dataclass(frozen=True)
-class _Spec:
-    key: str           # "fig6a"
-    scenario: str      # built-in scenario the figure belongs to
-    caption: str       # the paper's caption
-    amplitude: str     # how the amplitude is named, with a {} for its value
-
 
 _DISTORTION = "$d/L$ = {:g}"
 _ROTATION = r"$\theta_0$ = {:g} rad"
+ALL_MODES = None  # a figure that draws every mode of the table
 
 
-# -- theory -----------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Facts:
-    """What a figure's theory needs to know of the table (hashable, so built-in theory is cached)."""
-
-    amplitudes: tuple[float, ...]
-    modes: tuple[str, ...]
-    levels: tuple[float, ...]
-
-
-def _facts(rows: pd.DataFrame) -> _Facts:
-    levels = sorted(pd.unique(rows["delay_std_s"].dropna())) if "delay_std_s" in rows.columns else []
-    return _Facts(tuple(float(a) for a in pd.unique(rows["amplitude"])), tuple(modes_of(rows)),
-                  tuple(float(v) for v in levels))
-
-
-def _constant(frequencies, value) -> np.ndarray:
-    return np.full(len(frequencies), float(value))
-
-
-def _sensitivity_theory(spec: _Spec, scenario: Scenario, facts: _Facts) -> dict:
-    prediction = _theory.speed_error_prediction(scenario, amplitudes=facts.amplitudes)
-    return {f"first-order bias, {spec.amplitude.format(a)}": TheoryCurve(f, y, amplitude=a)
-            for a, f, y in _amplitude_series(prediction)}
-
-
-def _level(scenario: Scenario, facts: _Facts) -> float:
-    """The noise level of a one-level figure: the table's, else the scenario's."""
-    return facts.levels[0] if facts.levels else scenario.noise["delay_std_s"]
-
-
-def _speed_theory(spec: _Spec, scenario: Scenario, facts: _Facts) -> dict:
-    curves = _theory.crlb_curves(scenario, delay_std_s=_level(scenario, facts))
-    f = curves.index.to_numpy()
-    out = {}
-    for mode, bound in _theory.mode_bounds(scenario).items():
-        if mode not in facts.modes:
-            continue
-        if bound == "unconstrained":  # the value in the name: at the scale of the mismodelling it is thin
-            std = curves[(bound, "speed")].to_numpy()
-            out[f"{mode} mean ± CRLB std (first order, {np.median(std):.2g} L/s)"] = TheoryCurve(
-                f, std, mode=mode, spread=True)
-        elif bound == "speed-fixed":  # nothing to draw: say so in the legend
-            out[f"{mode}: CRLB speed std 0 (speed fixed)"] = TheoryCurve(mode=mode)
-    return out
-
-
-def _fixed_speed_modes(scenario: Scenario, facts: _Facts) -> list[str]:
-    return [m for m, bound in _theory.mode_bounds(scenario).items() if bound == "speed-fixed" and m in facts.modes]
-
-
-def _range_bias_theory(spec: _Spec, scenario: Scenario, facts: _Facts) -> dict:
-    modes = _fixed_speed_modes(scenario, facts)
-    if not modes:
-        return {}
-    ratio = _theory.range_bias_ratio(scenario, amplitudes=facts.amplitudes)
-    over_phase = " (rms over phase)" if scenario.perturbation["random_phase"] else ""
-    suffix, _ = _amplitude_text(spec, list(facts.amplitudes))
-    return {f"first-order |range bias| ratio, {mode}{over_phase}{suffix[a]}": TheoryCurve(f, y, amplitude=a, mode=mode)
-            for mode in modes for a, f, y in _amplitude_series(ratio)}
-
-
-def _range_variance_theory(spec: _Spec, scenario: Scenario, facts: _Facts) -> dict:
-    ratio = _theory.crlb_ratio(scenario)
-    return {f"CRLB range-variance ratio, {mode} (speed-fixed / unconstrained bound)":
-            TheoryCurve(ratio.index.to_numpy(), ratio.to_numpy(), mode=mode)
-            for mode in _fixed_speed_modes(scenario, facts)}
-
-
-def _efficiency_theory(spec: _Spec, scenario: Scenario, facts: _Facts) -> dict:
-    levels = [v for v in facts.levels if v > 0.0]
-    if not levels or "unconstrained" not in _theory.mode_bounds(scenario).values():
-        return {}
-    stds = _theory.crlb_std_table(scenario, levels).loc["unconstrained"]
-    return {"speed, 2nd order in the course std (unconstrained bound)": TheoryCurve(
-        stds.index.to_numpy(), (stds[_theory.SPEED_SECOND_ORDER] / stds["speed"]).to_numpy(), parameter="speed")}
-
-
-# figure key -> the overlays "auto" draws (figures 6, 7: none)
-_SPECS: dict[str, _Spec] = {}  # figure key -> its spec, filled by _figure
-THEORY = {"fig4": _sensitivity_theory, "fig5": _sensitivity_theory, "fig8": _speed_theory,
-          "fig9a": _range_bias_theory, "fig9b": _range_variance_theory, "efficiency": _efficiency_theory}
-_BUILTIN_THEORY: dict[tuple, dict] = {}
-
-
-def _model_scenario(rows: pd.DataFrame, scenario: Scenario | None) -> Scenario | None:
-    """The scenario the rows were swept from: ``scenario``, else the built-in of their scenario
-    name if it :func:`~constrained_tma.theory.describes` them, else None."""
-    if scenario is not None or "scenario" not in rows.columns:
-        return scenario
-    names = list(pd.unique(rows["scenario"]))
-    model = _theory.builtin(names[0]) if len(names) == 1 else None
-    if model is not None and not _theory.describes(model, rows):
-        warnings.warn(f"the table's rows do not match built-in scenario {names[0]!r} (true state or noise "
-                      "level); no theory drawn: pass scenario=", stacklevel=3)
-        return None
-    return model
-
-
-def figure_theory(key: str, scenario: Scenario, table: pd.DataFrame) -> dict:
-    """The overlays ``"auto"`` draws on figure ``key`` beside ``table``, computed from ``scenario``.
-
-    ``table`` (the figure's rows) gives only which amplitudes, modes and noise level to draw
-    theory for. Returns ``{name: TheoryCurve}``; empty for figures without theory.
-    """
-    builder = THEORY.get(key)
-    facts = _facts(table)
-    if builder is None:
-        return {}
-    cache_key = (key, scenario.name, facts)
-    if _theory.builtin(scenario.name) is scenario and cache_key in _BUILTIN_THEORY:
-        return _BUILTIN_THEORY[cache_key]
-    try:
-        overlay = builder(_SPECS[key], scenario, facts)
-    except ValueError as exc:  # e.g. a rank-deficient Jacobian at the truth: draw the simulation alone
-        warnings.warn(f"{key}: no theory drawn ({exc})", stacklevel=3)
-        return {}
-    if _theory.builtin(scenario.name) is scenario:
-        _BUILTIN_THEORY[cache_key] = overlay
-    return overlay
-
-
-def _overlay(spec: _Spec, rows: pd.DataFrame, theory, model: Scenario | None) -> dict:
+def _overlay(spec: Spec, rows: pd.DataFrame, theory, model: Scenario | None) -> dict:
     """The overlays to draw: ``theory`` as given, or for "auto" those of :func:`figure_theory`."""
     if theory is None:
         return {}
@@ -230,278 +76,23 @@ def _overlay(spec: _Spec, rows: pd.DataFrame, theory, model: Scenario | None) ->
     return dict(theory)
 
 
-# -- drawing --------------------------------------------------------------------------------
-def _axes(ax):
-    if ax is None:
-        fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
-        ax = fig.add_subplot()
-    return ax.figure, ax
-
-
-def _curve_color(curve: TheoryCurve, amplitude_colors: dict, mode_colors: dict) -> str:
-    if curve.mode is not None and curve.mode in mode_colors:
-        return mode_colors[curve.mode]
-    if curve.amplitude is not None and curve.amplitude in amplitude_colors:
-        return amplitude_colors[curve.amplitude]
-    return PARAMETER_COLORS.get(curve.parameter, "k")
-
-
-def _draw_theory(ax, theory: dict, amplitude_colors=None, mode_colors=None) -> list:
-    """Draw the line overlays of ``theory`` (bands are drawn by the figure that has the means);
-    with ``mode_colors``, a curve of a mode the figure does not show is left out."""
-    lines = []
-    for name, curve in theory.items():
-        if isinstance(curve, TheoryCurve):
-            if curve.spread or (mode_colors is not None and curve.mode is not None and curve.mode not in mode_colors):
-                continue
-            color = _curve_color(curve, amplitude_colors or {}, mode_colors or {})
-            lines += ax.plot(np.asarray(curve.x, dtype=float), np.asarray(curve.y, dtype=float), color=color,
-                             label=f"theory: {name}", **THEORY_STYLE)
-        else:
-            f, y = curve
-            lines += ax.plot(np.asarray(f, dtype=float), np.asarray(y, dtype=float), "k--", lw=1.2,
-                             label=f"theory: {name}")
-    return lines
-
-
-def _finish(ax, title: str, ylabel: str, log_y: bool, legend_title: str | None = None, handles=None,
-            xlabel: str = F_LABEL) -> None:
-    ax.set_xscale("log")
-    # Plain numbers (0.3, 1, 3) read better than 3x10^-1 for f_n, and need no mathtext layout;
-    # the 2..9 ticks are labelled only when the grid spans less than two decades.
-    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
-    lo, hi = ax.get_xlim()
-    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g") if hi / lo < 100.0 else NullFormatter())
-    if log_y:
-        ax.set_yscale("log")
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    if handles is None:
-        ax.legend(fontsize=7, title=legend_title, title_fontsize=7)
-    else:
-        ax.legend(handles=handles, fontsize=7, title=legend_title, title_fontsize=7)
-
-
-def _amplitude_series(series: pd.Series):
-    """(amplitude, frequencies, values) per amplitude of an (amplitude, frequency)-indexed series."""
-    for amplitude, part in series.groupby(level="amplitude", sort=False):
-        yield amplitude, part.index.get_level_values("frequency").to_numpy(), part.to_numpy(dtype=float)
-
-
-def _bounds_text(rows: pd.DataFrame) -> str:
-    """S_min/S_true and S_max/S_true of a constrained mode, read from the table."""
-    lo = float(np.nanmedian(rows["speed_min"] / rows["true_speed"]))
-    hi = float(np.nanmedian(rows["speed_max"] / rows["true_speed"]))
-    return f"$S_{{min}}/S_{{true}}$ = {lo:g}, $S_{{max}}/S_{{true}}$ = {hi:g}"
-
-
-def _solver_rows(spec: _Spec, table: pd.DataFrame, solver: str | None, one_level: bool = True
-                 ) -> tuple[str, pd.DataFrame]:
-    rows = scenario_rows(table, spec.scenario)
-    if one_level:
-        one_noise_level(rows)
-    name = one_solver(rows, solver)
-    return name, rows[rows["solver"] == name]
-
-
-def _amplitude_text(spec: _Spec, amplitudes) -> tuple[dict, str]:
-    """Legend suffix per amplitude (only when there are several) and the title's amplitude (when one)."""
-    several = len(amplitudes) > 1
-    suffix = {a: f", {spec.amplitude.format(a)}" if several else "" for a in amplitudes}
-    return suffix, "" if several else f", {spec.amplitude.format(amplitudes[0])}"
-
-
-def _amplitude_style(j: int) -> str:
-    return AMPLITUDE_STYLES[j % len(AMPLITUDE_STYLES)]
-
-
-def _unit_ratio_line(ax) -> None:
-    ax.axhline(1.0, color="k", lw=0.8, ls=":", label="ratio 1 (no improvement)")
-
-
-def _sensitivity_figure(spec: _Spec, table, solver, ax, theory) -> Figure:
-    """Figures 4, 5: speed error / S_true vs f_n, unconstrained, one colour per amplitude and
-    one line style per solver (solvers overlaid)."""
-    rows = mode_rows(scenario_rows(table, spec.scenario), UNCONSTRAINED)
-    one_noise_level(rows)
-    solvers = list(pd.unique(rows["solver"])) if solver is None else [one_solver(rows, solver)]
-    fig, ax = _axes(ax)
-    amplitudes = list(pd.unique(rows["amplitude"]))
-    colors = {a: AMPLITUDE_COLORS[i % len(AMPLITUDE_COLORS)] for i, a in enumerate(amplitudes)}
-    styles = {s: SOLVER_STYLES[i % len(SOLVER_STYLES)] for i, s in enumerate(solvers)}
-    # Solvers that agree draw on top of each other: hollow markers growing with the solver's
-    # index stay visible as concentric marks.
-    sizes = {s: 3.0 + 2.0 * i for i, s in enumerate(solvers)}
-    for name in solvers:
-        ls, marker = styles[name]
-        sensitivity = speed_sensitivity(rows[rows["solver"] == name])
-        for amplitude, f, y in _amplitude_series(sensitivity):
-            ax.plot(f, y, ls=ls, marker=marker, ms=sizes[name], mfc="none", color=colors[amplitude],
-                    label=f"{name}, {spec.amplitude.format(amplitude)}")
-    ax.axhline(0.0, color="0.5", lw=0.8, label="_zero")
-    overlay = _draw_theory(ax, theory, amplitude_colors=colors)
-    # The legend separates colour (amplitude) from style (solver) instead of listing every pair,
-    # and shows the theory once: its colour is that of the amplitude.
-    handles = [Line2D([], [], color=colors[a], label=spec.amplitude.format(a)) for a in amplitudes]
-    handles += [Line2D([], [], color="k", ls=styles[s][0], marker=styles[s][1], ms=sizes[s], mfc="none", label=s)
-                for s in solvers]
-    coloured = [line for line in overlay if line.get_color() in colors.values()]
-    if coloured:
-        handles.append(Line2D([], [], color="0.4", label="theory: first-order bias (colour: amplitude)",
-                              **THEORY_STYLE))
-    handles += [line for line in overlay if line not in coloured]
-    _finish(ax, f"Figure {spec.key[3:]}: {spec.caption}\nunconstrained; solver: {', '.join(solvers)}",
-            r"speed error $(\hat S - S_{true})/S_{true}$ (dimensionless)", log_y=False, handles=handles)
-    return fig
-
-
-def _improvement_figure(spec: _Spec, mode: str, table, solver, ax, theory) -> Figure:
-    """Figures 6, 7: ratio of constrained to unconstrained absolute error, four parameters."""
-    name, rows = _solver_rows(spec, table, solver)
-    ratios = error_ratios(rows, mode)
-    fig, ax = _axes(ax)
-    amplitudes = list(pd.unique(ratios.index.get_level_values("amplitude")))
-    suffix, amplitude_text = _amplitude_text(spec, amplitudes)
-    for j, amplitude in enumerate(amplitudes):
-        part = ratios.xs(amplitude, level="amplitude")
-        for p in PARAMETERS:
-            y = part[p].to_numpy(dtype=float)
-            masked = " (all masked)" if np.all(np.isnan(y)) else ""
-            ax.plot(part.index.to_numpy(), y, marker="o", ms=3, ls=_amplitude_style(j), color=PARAMETER_COLORS[p],
-                    label=f"{p}{suffix[amplitude]}{masked}")
-    _unit_ratio_line(ax)
-    _draw_theory(ax, theory)
-    _finish(ax, f"Figure {spec.key[3:]}: {spec.caption}{amplitude_text}\n{mode}: "
-            f"{_bounds_text(mode_rows(rows, mode))}; solver: {name}",
-            RATIO_LABEL.format("|error|"), log_y=True, legend_title=FLOOR_TEXT)
-    return fig
-
-
-def _mode_colors(modes) -> dict[str, str]:
-    return {m: MODE_COLORS[i % len(MODE_COLORS)] for i, m in enumerate(modes)}
-
-
-def _draw_spread(ax, name: str, curve: TheoryCurve, f, mean, color: str) -> None:
-    """Dashed lines at mean +- std of ``curve`` (interpolated in log f_n) around a simulated mean."""
-    std = np.interp(np.log(f), np.log(np.asarray(curve.x, dtype=float)), np.asarray(curve.y, dtype=float))
-    style = dict(color=color, ls=(0, (2, 2)), lw=1.3)
-    ax.plot(f, mean + std, label=f"theory: {name}", **style)
-    ax.plot(f, mean - std, label=f"_theory: {name} (lower)", **style)
-
-
-def _speed_figure(spec: _Spec, table, solver, ax, theory) -> Figure:
-    """Figure 8: mean speed estimate over runs vs f_n per mode, band mean +- one std (and the
-    Cramer-Rao std around the same mean, dashed, from ``theory``)."""
-    name, rows = _solver_rows(spec, table, solver)
-    fig, ax = _axes(ax)
-    modes = modes_of(rows)
-    colors = _mode_colors(modes)
-    amplitudes = list(pd.unique(rows["amplitude"]))
-    suffix, amplitude_text = _amplitude_text(spec, amplitudes)
-    spreads = {n: c for n, c in theory.items() if isinstance(c, TheoryCurve) and c.spread}
-    bands = []  # drawn after the simulated curves, which come first in the legend
-    for mode in modes:
-        stats = speed_statistics(rows[rows["mode"] == mode])
-        for j, amplitude in enumerate(amplitudes):
-            if amplitude not in stats.index.get_level_values("amplitude"):
-                continue
-            part = stats.xs(amplitude, level="amplitude")
-            f, mean, std = part.index.to_numpy(), part["mean"].to_numpy(float), part["std"].to_numpy(float)
-            label = f"{mode}{suffix[amplitude]}"
-            ax.plot(f, mean, marker="o", ms=3, color=colors[mode], ls=_amplitude_style(j), label=label)
-            ax.fill_between(f, mean - std, mean + std, color=colors[mode], alpha=0.2, lw=0,
-                            label=f"{label}: mean ± 1 std")
-            bands += [(f"{theory_name}{suffix[amplitude]}", curve, f, mean, colors[mode])
-                      for theory_name, curve in spreads.items() if curve.mode == mode]
-    for band in bands:
-        _draw_spread(ax, *band)
-    true_speed = float(np.nanmean(rows["true_speed"]))
-    ax.axhline(true_speed, color="k", lw=1.0, ls=":", label=f"true speed {true_speed:g} L/s")
-    _draw_theory(ax, theory, mode_colors=colors)
-    runs = rows["run"].nunique()
-    _finish(ax, f"Figure 8: {spec.caption}{amplitude_text}\n{runs} runs; solver: {name}",
-            r"mean speed estimate $\hat S$ (L/s)", log_y=False)
-    return fig
-
-
-def _range_ratio_figure(spec: _Spec, statistic: str, table, solver, ax, theory) -> Figure:
-    """Figures 9a (mean range error) and 9b (range error variance), constrained / unconstrained."""
-    name, rows = _solver_rows(spec, table, solver)
-    fig, ax = _axes(ax)
-    modes = constrained_modes(rows)
-    colors = _mode_colors([UNCONSTRAINED, *modes])
-    suffix, amplitude_text = _amplitude_text(spec, list(pd.unique(rows["amplitude"])))
-    for mode in modes:
-        ratios = range_error_ratios(rows, mode)[statistic]
-        for j, (amplitude, f, y) in enumerate(_amplitude_series(ratios)):
-            ax.plot(f, y, marker="o", ms=3, color=colors[mode], ls=_amplitude_style(j),
-                    label=f"{mode}: {_bounds_text(mode_rows(rows, mode))}{suffix[amplitude]}")
-    _unit_ratio_line(ax)
-    _draw_theory(ax, theory, mode_colors=colors)
-    what = {"mean": "|mean range error|", "variance": "range error variance"}[statistic]
-    floor = (f"masked where unconstrained |mean| <= {RATIO_FLOOR_RTOL:g} R_true" if statistic == "mean"
-             else f"masked where unconstrained variance <= ({RATIO_FLOOR_RTOL:g} R_true)²")
-    _finish(ax, f"Figure {spec.key[3:]}: {spec.caption}{amplitude_text}\n{rows['run'].nunique()} runs, "
-            f"paired successful runs; solver: {name}", RATIO_LABEL.format(what), log_y=True, legend_title=floor)
-    return fig
-
-
-MODE_STYLES = (("-", "o"), ("--", "s"), (":", "^"), ("-.", "D"))
-
-
-def _efficiency_figure(spec: _Spec, table, solver, ax, theory, model: Scenario | None) -> Figure:
-    """Monte Carlo RMSE / Cramer-Rao std vs noise level, per parameter (colour) and mode (style)."""
-    name, rows = _solver_rows(spec, table, solver, one_level=False)
-    if model is None:
-        raise FigureDataError("the efficiency figure needs the scenario the table was swept from (for its "
-                              "Cramer-Rao bounds): pass scenario=")
-    eff = _theory.efficiency(rows, model)
-    if eff.empty:
-        raise FigureDataError("the table has no successful rows at a noise level > 0 in a mode with a bound")
-    fig, ax = _axes(ax)
-    modes = [m for m in modes_of(rows) if m in set(eff["mode"])]
-    styles = {m: MODE_STYLES[i % len(MODE_STYLES)] for i, m in enumerate(modes)}
-    for mode in modes:
-        ls, marker = styles[mode]
-        part = eff[eff["mode"] == mode].sort_values("delay_std_s")
-        for p in PARAMETERS:
-            y = part[p].to_numpy(dtype=float)
-            if np.all(np.isnan(y)):  # the speed under the speed-fixed bound: zero error, zero bound
-                continue
-            ax.plot(part["delay_std_s"].to_numpy(), y, ls=ls, marker=marker, ms=4, mfc="none",
-                    color=PARAMETER_COLORS[p], label=f"{p}, {mode}")
-    reference = ax.axhline(1.0, color="k", lw=0.8, ls=":", label="efficient: RMSE = CRLB std")
-    overlay = _draw_theory(ax, theory)
-    # Colour says the parameter, style the mode (and the bound it is held to), as in figures 4, 5.
-    bounds = eff.groupby("mode")["bound"].first()
-    handles = [Line2D([], [], color=PARAMETER_COLORS[p], label=p) for p in PARAMETERS]
-    handles += [Line2D([], [], color="k", ls=styles[m][0], marker=styles[m][1], ms=4, mfc="none",
-                       label=f"{m} ({bounds[m]} bound)") for m in modes]
-    handles += [reference, *overlay]
-    runs = int(eff["runs"].max())
-    excluded = int(eff["mirrors"].sum())
-    _finish(ax, f"Efficiency: {spec.caption}\nup to {runs} runs per point, {excluded} mirror solutions left out; "
-            f"solver: {name}", "RMSE / Cramér-Rao std (dimensionless)", log_y=True, xlabel=NOISE_LABEL,
-            handles=handles)
-    return fig
-
-
 # Figures that overlay every solver on one axes; the others are drawn once per solver.
 OVERLAY_FIGURES = frozenset({"fig4", "fig5"})
+_MODES_DRAWN: dict[str, object] = {}  # figure key -> the constrained mode it draws, or ALL_MODES
 
 
 def _figure(key: str, scenario: str, caption: str, amplitude: str, drawer, option, summary: str):
     """A named draw function ``draw_<key>(table, solver=None, ax=None, *, theory="auto", scenario=None)``."""
-    spec = _SPECS[key] = _Spec(key, scenario, caption, amplitude)
+    spec = SPECS[key] = Spec(key, scenario, caption, amplitude)
     args = () if option is None else (option,)
-    needs_scenario = drawer is _efficiency_figure
+    needs_scenario = drawer is efficiency_figure
+    if drawer is not sensitivity_figure:
+        _MODES_DRAWN[key] = option if drawer is improvement_figure else ALL_MODES
 
     def draw(table: pd.DataFrame, solver: str | None = None, ax=None, *, theory="auto",
              scenario: Scenario | None = None) -> Figure:
         rows = scenario_rows(table, spec.scenario)
-        model = _model_scenario(rows, scenario) if isinstance(theory, str) or needs_scenario else scenario
+        model = model_scenario(rows, scenario) if isinstance(theory, str) or needs_scenario else scenario
         overlay = _overlay(spec, rows, theory, model)
         extra = (model,) if needs_scenario else ()
         return drawer(spec, *args, table, solver, ax, overlay, *extra)
@@ -531,28 +122,28 @@ def _figure(key: str, scenario: str, caption: str, amplitude: str, drawer, optio
 
 _SPEED = "sensitivity of speed estimate to array {}"
 _IMPROVEMENT = "improvement via speed constraint in presence of {}"
-draw_fig4 = _figure("fig4", "fig4", _SPEED.format("distortion"), _DISTORTION, _sensitivity_figure, None,
+draw_fig4 = _figure("fig4", "fig4", _SPEED.format("distortion"), _DISTORTION, sensitivity_figure, None,
                     "(S_hat - S_true)/S_true vs f_n, distortion, unconstrained; solvers overlaid.")
-draw_fig5 = _figure("fig5", "fig5", _SPEED.format("rotation"), _ROTATION, _sensitivity_figure, None,
+draw_fig5 = _figure("fig5", "fig5", _SPEED.format("rotation"), _ROTATION, sensitivity_figure, None,
                     "(S_hat - S_true)/S_true vs f_n, rotation, unconstrained; solvers overlaid.")
-draw_fig6a = _figure("fig6a", "fig6", _IMPROVEMENT.format("distortion"), _DISTORTION, _improvement_figure,
+draw_fig6a = _figure("fig6a", "fig6", _IMPROVEMENT.format("distortion"), _DISTORTION, improvement_figure,
                      "equality", "constrained / unconstrained |error|, equality speed constraint, distortion.")
-draw_fig6b = _figure("fig6b", "fig6", _IMPROVEMENT.format("distortion"), _DISTORTION, _improvement_figure,
+draw_fig6b = _figure("fig6b", "fig6", _IMPROVEMENT.format("distortion"), _DISTORTION, improvement_figure,
                      "inequality", "constrained / unconstrained |error|, inequality speed constraint, distortion.")
-draw_fig7a = _figure("fig7a", "fig7", _IMPROVEMENT.format("rotation"), _ROTATION, _improvement_figure,
+draw_fig7a = _figure("fig7a", "fig7", _IMPROVEMENT.format("rotation"), _ROTATION, improvement_figure,
                      "equality", "constrained / unconstrained |error|, equality speed constraint, rotation.")
-draw_fig7b = _figure("fig7b", "fig7", _IMPROVEMENT.format("rotation"), _ROTATION, _improvement_figure,
+draw_fig7b = _figure("fig7b", "fig7", _IMPROVEMENT.format("rotation"), _ROTATION, improvement_figure,
                      "inequality", "constrained / unconstrained |error|, inequality speed constraint, rotation.")
 draw_fig8 = _figure("fig8", "fig8", "sensitivity of mean speed estimate to distortion (Monte Carlo)", _DISTORTION,
-                    _speed_figure, None, "Monte Carlo mean speed estimate (band: mean +- one std) vs f_n per mode.")
+                    speed_figure, None, "Monte Carlo mean speed estimate (band: mean +- one std) vs f_n per mode.")
 draw_fig9a = _figure("fig9a", "fig8", "improvement in mean range error via speed constraint (Monte Carlo)",
-                     _DISTORTION, _range_ratio_figure, "mean",
+                     _DISTORTION, range_ratio_figure, "mean",
                      "|mean range error| constrained / unconstrained vs f_n per constrained mode.")
 draw_fig9b = _figure("fig9b", "fig8", "improvement in range error variance via speed constraint (Monte Carlo)",
-                     _DISTORTION, _range_ratio_figure, "variance",
+                     _DISTORTION, range_ratio_figure, "variance",
                      "range error variance constrained / unconstrained vs f_n per constrained mode.")
 draw_efficiency = _figure("efficiency", "crlb", "Monte Carlo RMSE / Cramér-Rao std, straight array", "{:g}",
-                          _efficiency_figure, None,
+                          efficiency_figure, None,
                           "RMSE / CRLB std vs delay noise std per parameter and mode (not in the paper).")
 
 
@@ -571,45 +162,124 @@ FIGURES = {
 }
 FORMATS = ("png", "svg", "pdf")
 
+# -- the generic ratio figure -------------------------------------------------------------------
+RATIO_FIGURE = "ratio"
+_RATIO_SPEC = Spec(RATIO_FIGURE, None, "ratio constrained / unconstrained |error|", "amplitude {:g}")
+
+
+def draw_ratio(table: pd.DataFrame, mode: str | None = None, solver: str | None = None, ax=None, *,
+               theory="auto", scenario: Scenario | None = None) -> Figure:
+    """Generic ratio figure: constrained / unconstrained mean |error| of range, bearing, speed and
+    course vs f_n for any constrained ``mode`` (the ratios of figures 6, 7), titled by the mode's
+    constraints (the table's ``constraints`` column).
+
+    Parameters
+    ----------
+    table : the sweep table: one scenario's rows (the rows of ``scenario.name`` when given).
+    mode : a constrained mode (a ``[[constraint]]`` label); None: the table's only one.
+    solver : the solver to show; None is allowed when the table holds only one.
+    ax : matplotlib axes to draw into; None makes a new Figure.
+    theory : "auto" (default) or None: no overlay (there is no theory of a general mode);
+        or a dict ``name -> (x, y) | TheoryCurve`` drawn dashed as "theory: name".
+    scenario : the Scenario the table was swept from: selects its rows.
+
+    Returns
+    -------
+    The Figure holding ``ax``.
+    """
+    if "scenario" in table.columns:
+        names = list(pd.unique(table["scenario"]))
+        if scenario is not None:
+            table = scenario_rows(table, scenario.name)
+        elif len(names) > 1:
+            raise FigureDataError(f"the ratio figure shows one scenario; the table holds {names}: select one")
+    return ratio_figure(_RATIO_SPEC, mode, table, solver, ax, _overlay(_RATIO_SPEC, table, theory, None))
+
+
+def paper_modes(scenario: str) -> frozenset | None:
+    """The constrained modes the paper's figures of built-in ``scenario`` draw (None: every
+    mode, as figures 8, 9 and the efficiency figure do; empty for another scenario)."""
+    drawn = [_MODES_DRAWN[key] for key, (name, _) in FIGURES.items() if name == scenario and key in _MODES_DRAWN]
+    if any(mode is ALL_MODES for mode in drawn):
+        return None
+    return frozenset(drawn)
+
+
+def ratio_modes(table: pd.DataFrame, scenario: str) -> list[str]:
+    """The constrained modes of ``scenario``'s rows that no paper figure draws: those the
+    generic ratio figure is for."""
+    covered = paper_modes(scenario)
+    if covered is None:
+        return []
+    rows = table[table["scenario"] == scenario]
+    try:
+        modes = constrained_modes(rows)
+    except FigureDataError:
+        return []
+    return [m for m in modes if m not in covered]
+
+
+def _safe(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]", "_", text)
+
 
 def _file_stem(key: str, solver: str | None) -> str:
-    return key if solver is None else f"{key}_{re.sub(r'[^A-Za-z0-9._-]', '_', solver)}"
+    return key if solver is None else f"{key}_{_safe(solver)}"
+
+
+def ratio_stem(scenario: str, mode: str, solver: str) -> str:
+    """File stem of a generic ratio figure: ``ratio_<scenario>_<mode>_<solver>``."""
+    return f"{RATIO_FIGURE}_{_safe(scenario)}_{_safe(mode)}_{_safe(solver)}"
 
 
 def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *, theory: bool = True,
                  scenarios: dict[str, Scenario] | None = None) -> list[Path]:
-    """Draw and save every figure whose scenario is in ``table``.
+    """Draw and save every figure whose scenario is in ``table``, and a generic ratio figure for
+    every mode no paper figure draws.
 
     Overlay figures (4, 5) go to ``<key>.<fmt>`` with every solver (or those in ``solvers``);
-    the others to ``<key>_<solver>.<fmt>``, one per solver. ``theory``: draw each figure's
-    "auto" overlays, computed from ``scenarios[name]`` (scenario name -> the Scenario its rows
-    were swept from), by default from the built-in scenario of that name. A figure whose
-    scenario is present but which lacks a mode it needs is skipped with a warning. Returns the
-    written paths.
+    the others to ``<key>_<solver>.<fmt>``, one per solver; generic ratio figures to
+    ``ratio_<scenario>_<mode>_<solver>.<fmt>`` (:func:`ratio_modes`). ``theory``: draw each
+    figure's "auto" overlays, computed from ``scenarios[name]`` (scenario name -> the Scenario
+    its rows were swept from), by default from the built-in scenario of that name. A figure
+    whose scenario is present but which lacks a mode it needs (or a solver without that
+    mode) is skipped with a warning. Returns the written paths.
     """
     if fmt not in FORMATS:
         raise ValueError(f"fmt must be one of {FORMATS}, got {fmt!r}")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    present = set(pd.unique(table["scenario"]))
+    present = list(pd.unique(table["scenario"]))
     scenarios = scenarios or {}
     written = []
+
+    def solvers_of(rows):
+        return list(pd.unique(rows["solver"])) if solvers is None else [s for s in solvers
+                                                                        if s in set(rows["solver"])]
+
+    def save(stem: str, draw) -> None:
+        try:
+            fig = draw()
+        except FigureDataError as exc:
+            warnings.warn(f"{stem}: skipped ({exc})", stacklevel=3)
+            return
+        path = out_dir / f"{stem}.{fmt}"
+        fig.savefig(path, format=fmt)
+        written.append(path)
+
     for key, (scenario, draw) in FIGURES.items():
         if scenario not in present:
             continue
         rows = table[table["scenario"] == scenario]
-        names = list(pd.unique(rows["solver"])) if solvers is None else [s for s in solvers
-                                                                         if s in set(rows["solver"])]
+        names = solvers_of(rows)
         jobs = [(None, rows[rows["solver"].isin(names)])] if key in OVERLAY_FIGURES else [(s, rows) for s in names]
         for solver, data in jobs:
-            if data.empty:
-                continue
-            try:
-                fig = draw(data, solver, theory="auto" if theory else None, scenario=scenarios.get(scenario))
-            except FigureDataError as exc:
-                warnings.warn(f"{_file_stem(key, solver)}: skipped ({exc})", stacklevel=2)
-                continue
-            path = out_dir / f"{_file_stem(key, solver)}.{fmt}"
-            fig.savefig(path, format=fmt)
-            written.append(path)
+            if not data.empty:
+                save(_file_stem(key, solver), lambda: draw(data, solver, theory="auto" if theory else None,
+                                                           scenario=scenarios.get(scenario)))
+    for scenario in present:
+        rows = table[table["scenario"] == scenario]
+        for mode in ratio_modes(table, scenario):
+            for solver in solvers_of(rows):
+                save(ratio_stem(scenario, mode, solver), lambda: draw_ratio(rows, mode, solver))
     return written

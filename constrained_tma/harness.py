@@ -7,6 +7,12 @@ realization (:meth:`Scenario.realize`, the same noise and the same phase for eve
 solver), so a ratio constrained / unconstrained (figures 6-9) compares estimates from the same
 delays.
 
+A row describes its mode's constraints in ``constraints`` (:func:`describe_constraints`:
+absolute bounds, e.g. ``"speed in [0, 0.03] L/s; course in [35, 55] deg"``), keeps the speed
+constraint's bounds (L/s) in ``speed_min``/``speed_max`` (NaN without one), and reports the
+solver's ``max_violation`` as the Problem recomputes it: the largest violation over each
+constraint's scale (dimensionless).
+
 Seeds come from ``numpy.random.SeedSequence([sweep_seed, run])``: a row depends on its key
 alone, never on the executor, the batching or the order of completion. The noise levels of a
 run share its draws (scaled by the level), so levels compare like with like.
@@ -33,10 +39,10 @@ from .executors import Executor, SerialExecutor
 from .metrics import PARAMETERS, errors, is_mirror, polar_state
 from .result import Result, Status
 from .scenario import Case, Scenario, load_scenario
-from .storage import KEY, TableStore, to_frame
+from .storage import KEY, TABLE_VERSION, TableStore, to_frame
 
-__all__ = ["Batch", "Realization", "batch_size", "check_solvers", "coarsen", "plan", "provenance",
-           "realization_seed", "run_batch", "solve_realization", "solver_availability", "sort_table", "sweep",
+__all__ = ["Batch", "Realization", "batch_size", "check_solvers", "coarsen", "describe_constraints", "plan",
+           "provenance", "realization_seed", "run_batch", "solve_realization", "solver_availability", "sort_table", "sweep",
            "task_keys", "task_pairs", "time_shares", "unsupported"]
 
 # Realizations per batch: at most this many (a part file per batch; an interrupt loses the
@@ -181,9 +187,16 @@ def _noise_level(scenario: Scenario, point: Realization) -> float:
     return scenario.noise["delay_std_s"] if point.delay_std_s is None else float(point.delay_std_s)
 
 
+def describe_constraints(problem) -> str:
+    """A mode's constraints as the table's ``constraints`` column: ``"; "``-joined
+    :meth:`Constraint.describe` (absolute bounds in their units), ``""`` for none."""
+    return "; ".join(c.describe() for c in problem.constraints) if problem is not None else ""
+
+
 def _row(scenario: Scenario, point: Realization, seed: int, mode: str, solver: str, case: Case | None,
          result: Result | None, message: str = "") -> dict:
     problem = case.modes[mode] if case is not None else None
+    # speed_min/speed_max: the speed constraint's bounds (L/s; 0 / inf for a missing side), NaN without one
     bounds = problem.speed_bounds if problem is not None and problem.speed_bounds else (math.nan, math.nan)
     truth = case.truth if case is not None else _NAN4
     x = result.x if result is not None else _NAN4
@@ -191,7 +204,7 @@ def _row(scenario: Scenario, point: Realization, seed: int, mode: str, solver: s
             "amplitude": point.amplitude, "delay_std_s": _noise_level(scenario, point), "run": point.run,
             "seed": seed,
             "phase_deg": case.phase_deg if case is not None else math.nan,
-            "speed_min": bounds[0], "speed_max": bounds[1],
+            "speed_min": bounds[0], "speed_max": bounds[1], "constraints": describe_constraints(problem),
             **_outcome_columns(result, message), **_geometry_columns(x, truth, problem)}
 
 
@@ -265,9 +278,10 @@ def check_solvers(solvers: Iterable[str], options: dict) -> tuple[str, ...]:
 
 # -- the sweep ------------------------------------------------------------------------------
 def provenance(scenario: Scenario, options: dict) -> dict:
-    """What the rows of a store were made with: the scenario's dict, the solver options, and the
-    task key (a store written before the noise level joined the key is refused, not mixed)."""
-    return {"scenario": scenario.to_dict(), "options": options, "key": list(KEY)}
+    """What the rows of a store were made with: the scenario's dict, the solver options, the
+    task key (a store written before the noise level joined the key is refused, not mixed) and
+    the table version (:data:`~constrained_tma.storage.TABLE_VERSION`; an older store is refused)."""
+    return {"scenario": scenario.to_dict(), "options": options, "key": list(KEY), "table": TABLE_VERSION}
 
 
 def sweep(scenario: Scenario | str, solvers: Sequence[str] = ("gauss-newton",), *, out=None,

@@ -1,8 +1,11 @@
 """The comparison report (report.md): environment, per-scenario solver tables, figure links.
 
 Statistics come from the long sweep table (one row per scenario, solver, mode, frequency,
-amplitude, noise level and run). Failed rows (``success`` False) count towards the success rate
-and are listed by status; every other statistic is over the successful rows only.
+amplitude, noise level and run). Each scenario's section opens with its modes and the
+constraints each one puts on the estimate (the table's ``constraints`` column: speed, course,
+range, bearing bounds, the known side, in absolute units), whatever the mix. Failed rows
+(``success`` False) count towards the success rate and are listed by status; every other
+statistic is over the successful rows only.
 
 For a scenario without mismodelling (perturbation model ``"none"``, e.g. the built-in ``crlb``)
 the report adds the efficiency of each solver and mode against the Cramer-Rao bound per noise
@@ -22,12 +25,12 @@ import numpy as np
 import pandas as pd
 
 from . import theory
-from .figures import FIGURES
+from .figures import FIGURES, RATIO_FIGURE, ratio_stem
 from .metrics import PARAMETERS
 from .scenario import UNCONSTRAINED, Scenario
 
-__all__ = ["TIME_SHIFT_MS", "COST_GAP_TOL", "COST_FLOOR", "shifted_geometric_mean", "cost_gaps", "summarize",
-           "failures", "markdown_table", "efficiency_tables", "environment", "write_report"]
+__all__ = ["TIME_SHIFT_MS", "COST_GAP_TOL", "COST_FLOOR", "shifted_geometric_mean", "cost_gaps", "mode_constraints",
+           "modes_table", "summarize", "failures", "markdown_table", "efficiency_tables", "environment", "write_report"]
 
 # Shift of the geometric mean of solve times (Mittelmann's benchmarks use one): it keeps the
 # sub-millisecond solves from dominating the mean through their logarithms.
@@ -41,6 +44,7 @@ UNITS = {"range": "L", "bearing": "deg", "speed": "L/s", "course": "deg"}
 TASK_KEYS = ("scenario", "mode", "frequency", "amplitude", "run")
 LIBRARIES = ("numpy", "scipy", "casadi", "qpsolvers", "clarabel", "cvxpy", "matplotlib", "pandas")
 MISSING = "n/a"
+VIOLATION = "max violation (scaled)"  # violation over each constraint's scale, dimensionless
 NO_BOUND = "-"  # an efficiency whose bound is zero (the speed under the speed-fixed bound)
 
 
@@ -76,6 +80,21 @@ def _ordered_groups(table: pd.DataFrame):
                 yield solver, mode, rows
 
 
+def mode_constraints(rows: pd.DataFrame) -> str:
+    """A mode's constraints as the table describes them (``constraints``, its first non-empty
+    value); ``"none"`` for a mode without any, ``MISSING`` for a table without the column."""
+    if "constraints" not in rows.columns:
+        return MISSING
+    texts = [t for t in pd.unique(rows["constraints"].dropna()) if t]
+    return "; ".join(texts) if texts else "none"
+
+
+def modes_table(table: pd.DataFrame) -> pd.DataFrame:
+    """One row per mode (unconstrained first): its constraints (:func:`mode_constraints`)."""
+    modes = sorted(pd.unique(table["mode"]), key=lambda m: m != UNCONSTRAINED)
+    return pd.DataFrame({"mode": modes, "constraints": [mode_constraints(table[table["mode"] == m]) for m in modes]})
+
+
 def summarize(table: pd.DataFrame) -> pd.DataFrame:
     """One row per (solver, mode) of one scenario's table; columns carry their units."""
     gaps = cost_gaps(table)
@@ -85,13 +104,14 @@ def summarize(table: pd.DataFrame) -> pd.DataFrame:
         gap = gaps.loc[ok.index]
         times_ms = ok["solve_time"].to_numpy(dtype=float) * 1e3
         line = {
-            "solver": solver, "mode": mode, "tasks": len(rows), "succeeded": len(ok),
+            "solver": solver, "mode": mode, "constraints": mode_constraints(rows), "tasks": len(rows),
+            "succeeded": len(ok),
             "success (%)": 100.0 * len(ok) / len(rows),
             "median time (ms)": float(np.median(times_ms)) if len(ok) else float("nan"),
             f"SGM time (ms, shift {TIME_SHIFT_MS:g})": shifted_geometric_mean(times_ms, TIME_SHIFT_MS),
             "median iterations": float(ok["iterations"].median()),
             "median evaluations": float(ok["evaluations"].median()),
-            "max violation (L/s)": float(ok["max_violation"].max()),
+            VIOLATION: float(ok["max_violation"].max()),
         }
         for p in PARAMETERS:
             line[f"RMS {p} ({UNITS[p]})"] = float(np.sqrt((ok[f"err_{p}"] ** 2).mean()))
@@ -160,13 +180,17 @@ def environment() -> dict[str, str]:
     return env
 
 
-def _figure_groups(figure_paths) -> dict[str, list[tuple[str, Path]]]:
+def _figure_groups(figure_paths, scenarios=()) -> dict[str, list[tuple[str, Path]]]:
     """Figure paths grouped by the scenario of their figure key (file ``fig6a_<solver>.png``
-    belongs to fig6); unknown names under ``""``."""
+    belongs to fig6; a generic ratio figure ``ratio_<scenario>_...`` to that one of
+    ``scenarios``); unknown names under ``""``."""
     groups: dict[str, list[tuple[str, Path]]] = {}
+    ratio_prefixes = sorted(((ratio_stem(name, "", "")[:-1], name) for name in scenarios), reverse=True)
     for path in map(Path, figure_paths):
         key = next((k for k in FIGURES if path.stem == k or path.stem.startswith(f"{k}_")), None)
         scenario = FIGURES[key][0] if key else ""
+        if path.stem.startswith(f"{RATIO_FIGURE}_"):  # the longest scenario name that prefixes it
+            scenario = next((name for prefix, name in ratio_prefixes if path.stem.startswith(prefix)), "")
         groups.setdefault(scenario, []).append((path.stem, path))
     return groups
 
@@ -237,7 +261,7 @@ def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path,
     summary = summarize(table)
     failed = failures(table)
     split = summary.columns.get_loc(f"RMS {PARAMETERS[0]} ({UNITS[PARAMETERS[0]]})")
-    reliability = summary.columns[:split]
+    reliability = [c for c in summary.columns[:split] if c != "constraints"]  # in the modes table instead
     accuracy = ["solver", "mode", *summary.columns[split:]]
     lines = [f"## Scenario `{name}`", "",
              f"- rows: {len(table)}; solvers: {', '.join(pd.unique(table['solver']))}; "
@@ -245,7 +269,8 @@ def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path,
              f"- frequencies f_n: {_grid_text(table['frequency'])}; amplitudes: {_grid_text(table['amplitude'])}; "
              f"runs: {table['run'].nunique()}",
              f"- failed rows: {int(failed['rows'].sum())} of {len(table)}, excluded from every statistic but the "
-             "success rate", ""]
+             "success rate", "", "Modes and their constraints (absolute bounds at the scenario's truth):", "",
+             markdown_table(modes_table(table)), ""]
     if not failed.empty:
         lines += ["Failures by status:", "", markdown_table(failed), ""]
     lines += ["### Reliability and effort (successful rows)", "", markdown_table(summary[reliability]), "",
@@ -280,8 +305,13 @@ def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
              f"frequency, amplitude and run; `gaps > {COST_GAP_TOL:g}` counts tasks where the solver most "
              "likely stopped in another local minimum (0 by definition when only one solver ran).",
              "- mirrors: successful estimates on the other side of the array axis than the contact.",
-             "- max violation: largest speed-bound violation in L/s (0 for the unconstrained mode).", ""]
-    groups = _figure_groups(figure_paths)
+             "- constraints: each mode's bounds on the estimate (eq. 4.8) in absolute units, from the "
+             "scenario's settings relative to the truth (speed, course, range and bearing at a sample time, "
+             "the known side of the array); `none` for the unconstrained mode.",
+             f"- {VIOLATION}: largest violation of any of the mode's constraints over that constraint's scale "
+             "(dimensionless: speed over S_max, range over its largest bound, angles over 1 deg; "
+             "`constrained_tma.constraints`); 0 for the unconstrained mode.", ""]
+    groups = _figure_groups(figure_paths, tables)
     for name, table in tables.items():
         lines += _scenario_section(name, table, groups.pop(name, []), out_dir,
                                    _report_scenario(name, table, scenarios or {}))

@@ -1,9 +1,14 @@
 """Scenario files (TOML, DESIGN section 6): load, validate, and realize cases.
 
-A scenario fixes the geometry, sampling, noise, array perturbation, speed-constraint settings
-and a sweep. :meth:`Scenario.realize` turns one point of the sweep into a :class:`Case`: the
+A scenario fixes the geometry, sampling, noise, array perturbation, constraint settings and
+a sweep. :meth:`Scenario.realize` turns one point of the sweep into a :class:`Case`: the
 measured delays from the *true* (perturbed) array, and Problems over the *assumed* straight
-array, one per mode (unconstrained and each constraint setting).
+array, one per mode: unconstrained, and each constraint setting's bounds relative to the truth
+made absolute (:meth:`ConstraintSetting.problem_for`, ``problem.with_constraints(...)``).
+
+The schema lives in two modules: :mod:`constrained_tma.scenario_schema` (the sections and the
+checks of their keys) and :mod:`constrained_tma.constraint_settings` (the ``[[constraint]]``
+tables); this one holds the validated :class:`Scenario`, its realizations and the loader.
 
 The sweep grid is frequency x amplitude x noise level x run. The noise axis is optional::
 
@@ -21,177 +26,28 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from . import perturbation as pert
+from .constraint_settings import ConstraintSetting, parse_constraints
 from .geometry import array_sensors, sample_times, starboard_normal, unit
 from .measurement import measured_delays
 from .problem import Problem
+from .scenario_schema import SCHEMA, UNCONSTRAINED, ScenarioError, section, where
 
-UNCONSTRAINED = "unconstrained"
+__all__ = ["Case", "ConstraintSetting", "DEFAULT_WEIGHT_STD_S", "Scenario", "ScenarioError", "TOP_LEVEL",
+           "UNCONSTRAINED", "builtin_scenarios", "load_scenario"]
+
 # Weighting std when the delays are noise-free: the paper's Monte Carlo level (DESIGN section 3).
 DEFAULT_WEIGHT_STD_S = 5e-5
-
-
-class ScenarioError(ValueError):
-    """A scenario file or dict that does not follow the schema; the message names file and key."""
-
-
-# -- schema -------------------------------------------------------------------------------------
-# key -> (kind, default, check); kind "float" accepts TOML integers, never booleans.
-_REQUIRED = object()
-
-
-def _nonneg(v):
-    return v >= 0.0
-
-
-def _pos(v):
-    return v > 0.0
-
-
-SCHEMA: dict[str, dict[str, tuple[str, Any, Any]]] = {
-    "geometry": {
-        "sensor_spacing_m": ("float", 250.0, (_pos, "must be > 0")),
-        "sound_speed_mps": ("float", 1500.0, (_pos, "must be > 0")),
-    },
-    "observer": {
-        "speed": ("float", 0.01, (_nonneg, "must be >= 0")),
-        "heading_deg": ("float", 45.0, None),
-    },
-    "contact": {
-        "range": ("float", 80.0, (_pos, "must be > 0")),
-        "bearing_deg": ("float", 135.0, None),
-        "speed": ("float", 0.01, (_nonneg, "must be >= 0")),
-        "course_deg": ("float", 45.0, None),
-    },
-    "sampling": {
-        "samples": ("int", 100, (lambda v: v >= 3, "must be >= 3 (eq. 4.2 needs more than 4 delays)")),
-        "interval_s": ("float", 6.0, (_pos, "must be > 0")),
-    },
-    "noise": {
-        "delay_std_s": ("float", 0.0, (_nonneg, "must be >= 0")),
-        "weight_std_s": ("float", None, (_pos, "must be > 0")),
-    },
-    "perturbation": {
-        "model": ("str", "none", (lambda v: v in pert.MODELS, f"must be one of {', '.join(pert.MODELS)}")),
-        "amplitude": ("float", 0.0, None),
-        "frequency": ("float", 1.0, (_nonneg, "must be >= 0")),
-        "phase_deg": ("float", 0.0, None),
-        "random_phase": ("bool", False, None),
-        "positional_phase": ("float|trace", 0.0, None),
-    },
-    "constraint": {
-        "label": ("str", None, (lambda v: v != "" and v != UNCONSTRAINED, f"must be non-empty and not {UNCONSTRAINED!r}")),
-        "speed_min": ("float", _REQUIRED, (_nonneg, "must be >= 0 (a multiple of the true speed)")),
-        "speed_max": ("float", _REQUIRED, (_nonneg, "must be >= 0 (a multiple of the true speed)")),
-    },
-    "sweep": {
-        "frequency": ("grid", None, None),
-        "amplitude": ("grid", None, None),
-        "delay_std_s": ("grid", None, None),  # noise levels (s); default ([noise] delay_std_s,)
-        "runs": ("int", 1, (lambda v: v >= 1, "must be >= 1")),
-        "seed": ("int", 0, (_nonneg, "must be >= 0")),
-    },
-}
-TOP_LEVEL = {"name", "title", *SCHEMA}
-
-
-def _where(source: str, section: str | None, key: str) -> str:
-    return f"{source}: [{section}] {key}" if section else f"{source}: {key}"
-
-
-def _coerce(kind: str, value, where: str):
-    is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if kind == "float" and is_number:
-        if not math.isfinite(value):
-            raise ScenarioError(f"{where} = {value!r}: must be finite")
-        return float(value)
-    if kind == "int" and isinstance(value, int) and not isinstance(value, bool):
-        return value
-    if kind == "bool" and isinstance(value, bool):
-        return value
-    if kind == "str" and isinstance(value, str):
-        return value
-    if kind == "float|trace":
-        if value == "trace":
-            return value
-        return _coerce("float", value, where)
-    if kind == "grid":
-        return _grid(value, where)
-    expected = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string",
-                "float|trace": 'a number or "trace"'}.get(kind, kind)
-    raise ScenarioError(f"{where} = {value!r}: expected {expected}, got {type(value).__name__}")
-
-
-def _grid(value, where: str) -> tuple[float, ...]:
-    """A sweep axis: a number, a list of numbers, or ``{start, stop, num, spacing}``."""
-    if isinstance(value, dict):
-        unknown = set(value) - {"start", "stop", "num", "spacing"}
-        if unknown:
-            raise ScenarioError(f"{where}: unknown key(s) {', '.join(sorted(unknown))}; "
-                                "expected start, stop, num, spacing")
-        for key in ("start", "stop", "num"):
-            if key not in value:
-                raise ScenarioError(f"{where}.{key}: missing")
-        start = _coerce("float", value["start"], f"{where}.start")
-        stop = _coerce("float", value["stop"], f"{where}.stop")
-        num = _coerce("int", value["num"], f"{where}.num")
-        spacing = _coerce("str", value.get("spacing", "linear"), f"{where}.spacing")
-        if num < 1:
-            raise ScenarioError(f"{where}.num = {num!r}: must be >= 1")
-        if spacing == "log":
-            if start <= 0 or stop <= 0:
-                raise ScenarioError(f"{where}: log spacing needs start and stop > 0, got {start!r}, {stop!r}")
-            return tuple(float(v) for v in np.geomspace(start, stop, num))
-        if spacing == "linear":
-            return tuple(float(v) for v in np.linspace(start, stop, num))
-        raise ScenarioError(f"{where}.spacing = {spacing!r}: must be 'log' or 'linear'")
-    values = value if isinstance(value, list) else [value]
-    if not values:
-        raise ScenarioError(f"{where} = []: needs at least one value")
-    return tuple(_coerce("float", v, f"{where}[{i}]") for i, v in enumerate(values))
-
-
-def _section(raw, name: str, source: str) -> dict[str, Any]:
-    if not isinstance(raw, dict):
-        raise ScenarioError(f"{source}: [{name}] must be a table, got {type(raw).__name__}")
-    unknown = sorted(set(raw) - set(SCHEMA[name]))
-    if unknown:
-        raise ScenarioError(f"{_where(source, name, unknown[0])}: unknown key; valid keys: "
-                            f"{', '.join(SCHEMA[name])}")
-    out = {}
-    for key, (kind, default, check) in SCHEMA[name].items():
-        where = _where(source, name, key)
-        if key not in raw:
-            if default is _REQUIRED:
-                raise ScenarioError(f"{where}: missing")
-            out[key] = default
-            continue
-        value = _coerce(kind, raw[key], where)
-        if check is not None:
-            ok, reason = check
-            if not ok(value):
-                raise ScenarioError(f"{where} = {raw[key]!r}: {reason}")
-        out[key] = value
-    return out
+TOP_LEVEL = {"name", "title", "constraint", *SCHEMA}
 
 
 # -- data ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Constraint:
-    """A speed-bound setting, as multiples of the true contact speed."""
-
-    label: str
-    speed_min: float
-    speed_max: float
-
-
 @dataclass(frozen=True, eq=False)
 class Case:
     """One realization: the unconstrained Problem, the true state, and one Problem per mode."""
@@ -217,7 +73,7 @@ class Scenario:
     sampling: dict
     noise: dict
     perturbation: dict
-    constraints: tuple[Constraint, ...]
+    constraints: tuple[ConstraintSetting, ...]
     sweep: dict
     source: str = field(default="<dict>", compare=False)
 
@@ -234,34 +90,33 @@ class Scenario:
             if key in data and not isinstance(data[key], str):
                 raise ScenarioError(f"{source}: {key} = {data[key]!r}: expected a string")
         name = data.get("name") or (Path(source).stem if source != "<dict>" else "scenario")
-        sections = {s: _section(data.get(s, {}), s, source) for s in SCHEMA if s not in ("constraint",)}
-        constraints = _constraints(data.get("constraint", []), source)
+        sections = {s: section(data.get(s, {}), s, source) for s in SCHEMA}
+        constraints = parse_constraints(data.get("constraint", []), source, sections["sampling"],
+                                        sections["contact"])
         p = sections["perturbation"]
         if p["positional_phase"] == "trace" and sections["observer"]["speed"] == 0.0:
-            raise ScenarioError(f"{_where(source, 'perturbation', 'positional_phase')} = 'trace': "
+            raise ScenarioError(f"{where(source, 'perturbation', 'positional_phase')} = 'trace': "
                                 "needs [observer] speed > 0 (p = w / S0)")
         if p["positional_phase"] != 0.0 and p["model"] != "displacement":
-            raise ScenarioError(f"{_where(source, 'perturbation', 'positional_phase')}: applies to the "
+            raise ScenarioError(f"{where(source, 'perturbation', 'positional_phase')}: applies to the "
                                 f"displacement model only, not {p['model']!r}")
         sweep = sections["sweep"]
         sweep["frequency"] = sweep["frequency"] or (p["frequency"],)
         sweep["amplitude"] = sweep["amplitude"] or (p["amplitude"],)
         if any(f < 0 for f in sweep["frequency"]):
-            raise ScenarioError(f"{_where(source, 'sweep', 'frequency')}: frequencies must be >= 0")
+            raise ScenarioError(f"{where(source, 'sweep', 'frequency')}: frequencies must be >= 0")
         if sweep["delay_std_s"] is not None and any(v < 0 for v in sweep["delay_std_s"]):
-            raise ScenarioError(f"{_where(source, 'sweep', 'delay_std_s')} = {data['sweep']['delay_std_s']!r}: "
+            raise ScenarioError(f"{where(source, 'sweep', 'delay_std_s')} = {data['sweep']['delay_std_s']!r}: "
                                 "noise stds must be >= 0 (s)")
         return cls(name=name, title=data.get("title", ""), constraints=constraints, source=source, **sections)
 
     def to_dict(self) -> dict:
         """The scenario as a plain dict in the schema's layout (for printing and provenance)."""
         out = {"name": self.name, "title": self.title}
-        for section in SCHEMA:
-            if section == "constraint":
-                out["constraint"] = [asdict(c) for c in self.constraints]
-            else:
-                out[section] = {k: (list(v) if isinstance(v, tuple) else v)
-                                for k, v in getattr(self, section).items() if v is not None}
+        for name in SCHEMA:
+            out[name] = {k: (list(v) if isinstance(v, tuple) else v)
+                         for k, v in getattr(self, name).items() if v is not None}
+        out["constraint"] = [c.to_dict() for c in self.constraints]
         return out
 
     # -- derived quantities ----------------------------------------------------------------
@@ -366,36 +221,12 @@ class Scenario:
         problem = Problem(times=times, delays=tau, sensors=self._assumed_sensors(),
                           sigma=self.weight_std_for(delay_std_s),
                           sound_speed=self.sound_speed, side=self.side())
-        speed = self.contact["speed"]
-        modes = {UNCONSTRAINED: problem}
-        for c in self.constraints:
-            modes[c.label] = problem.with_speed_bounds(c.speed_min * speed, c.speed_max * speed)
         truth.setflags(write=False)
+        modes = {UNCONSTRAINED: problem}
+        for setting in self.constraints:  # problem.with_constraints(...) (+ .with_known_side())
+            modes[setting.label] = setting.problem_for(problem, truth)
         return Case(problem=problem, truth=truth, modes=modes, true_sensors=true_sensors,
                     frequency=frequency, amplitude=amplitude, phase_deg=math.degrees(phase))
-
-
-def _constraints(raw, source: str) -> tuple[Constraint, ...]:
-    tables = [raw] if isinstance(raw, dict) else raw
-    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
-        raise ScenarioError(f"{source}: [constraint] must be a table or an array of tables ([[constraint]])")
-    out = []
-    for i, table in enumerate(tables):
-        where = source if len(tables) == 1 else f"{source} (constraint #{i + 1})"
-        values = _section(table, "constraint", where)
-        if values["label"] is None:
-            if len(tables) > 1:
-                raise ScenarioError(f"{_where(where, 'constraint', 'label')}: missing (needed when there are "
-                                    "several constraint settings)")
-            values["label"] = "constrained"
-        if values["speed_min"] > values["speed_max"]:
-            raise ScenarioError(f"{_where(where, 'constraint', 'speed_min')} = {values['speed_min']!r}: "
-                                f"S_min > S_max = {values['speed_max']!r}")
-        out.append(Constraint(**values))
-    labels = [c.label for c in out]
-    if len(set(labels)) != len(labels):
-        raise ScenarioError(f"{source}: [constraint] label: duplicate labels {labels}")
-    return tuple(out)
 
 
 def builtin_scenarios() -> list[str]:

@@ -4,9 +4,10 @@ A sweep's output is a table file, ``OUT.parquet`` or ``OUT.csv``. Beside it, the
 ``OUT.parquet.parts/`` (``OUT.csv.parts/``) is the store itself:
 
 ``provenance.json``
-    the scenario's dict (:meth:`Scenario.to_dict`) and the solver options the rows were made
-    with. A sweep with a different scenario or options under the same output is refused, so
-    rows of two set-ups are never mixed.
+    the scenario's dict (:meth:`Scenario.to_dict`), the solver options the rows were made
+    with, the task key and the table's version (:data:`TABLE_VERSION`). A sweep with a
+    different scenario, options or table version under the same output is refused, so rows
+    of two set-ups are never mixed.
 ``part-<time>-<pid>.parquet``
     the rows of one finished batch, written to a ``.tmp`` name and renamed, so a part is either
     complete or absent. A killed sweep (Ctrl-C, SIGKILL) loses at most its batches in flight;
@@ -17,6 +18,15 @@ every row of the store, so a rerun with another solver adds that solver's rows. 
 is (scenario, solver, mode, frequency, amplitude, delay_std_s, run); frequencies, amplitudes and
 noise levels are kept as float64 bit for bit (Parquet, and CSV through ``repr``), so a rerun
 finds its finished tasks.
+
+Table versions
+    Version 2 (general constraints, eq. 4.8) added the ``constraints`` column (each mode's
+    constraints described, ``"; "``-joined :meth:`Constraint.describe`, ``""`` unconstrained)
+    and made ``max_violation`` dimensionless (the largest violation over each constraint's
+    scale; version 1: the speed violation in L/s). A store written before (version 1) is not
+    resumed: the sweep is refused with a message to re-run into a new output. A version-1
+    *table file* still reads: its ``constraints`` are filled from ``speed_min``/``speed_max``
+    (speed was the only constraint then), and its ``max_violation`` stays in L/s.
 """
 
 from __future__ import annotations
@@ -26,18 +36,23 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-__all__ = ["COLUMNS", "KEY", "StoreError", "TableStore", "read_table", "to_frame", "write_table"]
+from .constraints import Constraint, speed
+
+__all__ = ["COLUMNS", "KEY", "TABLE_VERSION", "StoreError", "TableStore", "read_table", "to_frame", "write_table"]
 
 KEY = ("scenario", "solver", "mode", "frequency", "amplitude", "delay_std_s", "run")
+TABLE_VERSION = 2
 
 # The sweep table's columns (the shared contract, common brief) and their dtypes.
 _STATE = ("rx", "ry", "vx", "vy")
 _POLAR = ("range", "bearing", "speed", "course")
 COLUMNS: dict[str, str] = {
     "scenario": "str", "solver": "str", "mode": "str", "frequency": "float64", "amplitude": "float64",
-    "delay_std_s": "float64", "run": "int64", "seed": "int64", "phase_deg": "float64", "speed_min": "float64", "speed_max": "float64",
+    "delay_std_s": "float64", "run": "int64", "seed": "int64", "phase_deg": "float64",
+    "speed_min": "float64", "speed_max": "float64", "constraints": "str",
     "success": "bool", "status": "str", "message": "str", "iterations": "int64",
     "evaluations": "int64", "solve_time": "float64", "cost": "float64", "max_violation": "float64",
     **{f"x_{s}": "float64" for s in _STATE}, **{f"true_{s}": "float64" for s in _STATE},
@@ -61,13 +76,22 @@ def to_frame(rows) -> pd.DataFrame:
     schema, so parts concatenate and compare exactly.
     """
     frame = rows.copy() if isinstance(rows, pd.DataFrame) else pd.DataFrame(list(rows))
+    if "constraints" not in frame and "speed_min" in frame:  # a version-1 table (module docstring)
+        frame["constraints"] = _speed_constraints(frame["speed_min"], frame["speed_max"])
     for name in COLUMNS:
         if name not in frame:
             frame[name] = pd.Series(dtype=COLUMNS[name], index=frame.index)
-    if "message" in frame:  # CSV reads an empty message back as NaN
-        frame["message"] = frame["message"].fillna("")
+    for name in ("message", "constraints"):  # CSV reads an empty text back as NaN
+        if name in frame:
+            frame[name] = frame[name].fillna("")
     extra = [c for c in frame.columns if c not in COLUMNS]
     return frame[[*COLUMNS, *extra]].astype(COLUMNS).reset_index(drop=True)
+
+
+def _speed_constraints(speed_min: pd.Series, speed_max: pd.Series) -> list[str]:
+    """The ``constraints`` text of version-1 rows, whose only constraint was speed (L/s)."""
+    return ["" if not np.isfinite(lo) else Constraint(speed(), lo, hi if np.isfinite(hi) else None).describe()
+            for lo, hi in zip(speed_min.astype(float), speed_max.astype(float))]
 
 
 def _canonical(data) -> object:
@@ -223,6 +247,12 @@ class TableStore:
             stored = json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise StoreError(f"{path}: unreadable ({exc}); remove {self.parts_dir} to start over") from None
+        version = stored.get("table", 1) if isinstance(stored, dict) else None
+        if version != self.provenance.get("table", 1):
+            raise StoreError(
+                f"{self.out}: holds rows of sweep table version {version}, this sweep writes version "
+                f"{self.provenance.get('table', 1)} (a constraints column, max_violation over each constraint's "
+                f"scale); re-run into another output, or remove {self.out} and {self.parts_dir} to start over")
         if stored != self.provenance:
             raise StoreError(
                 f"{self.out}: holds rows of a different set-up ({_first_difference(stored, self.provenance)}); "

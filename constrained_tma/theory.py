@@ -36,7 +36,7 @@ import pandas as pd
 
 from .analysis import crlb, linearized_bias, polar_std
 from .metrics import PARAMETERS, errors
-from .scenario import UNCONSTRAINED, Constraint, Scenario, builtin_scenarios, load_scenario
+from .scenario import UNCONSTRAINED, ConstraintSetting, Scenario, builtin_scenarios, load_scenario
 
 __all__ = [
     "PHASES", "BOUNDS", "SPEED_SECOND_ORDER", "builtin", "describes", "noise_free", "bias_phases_deg",
@@ -158,18 +158,32 @@ def range_bias_ratio(scenario: Scenario, frequencies=None, amplitudes=None) -> p
 
 
 # -- Cramer-Rao bounds --------------------------------------------------------------------------
-def attained_bound(constraint: Constraint | None) -> str | None:
+def _inside(lo: float, hi: float, truth: float) -> bool:
+    return lo < truth < hi
+
+
+def attained_bound(constraint: ConstraintSetting | None) -> str | None:
     """The Cramer-Rao bound a mode's estimator is held to at the truth (one of :data:`BOUNDS`).
 
     Unconstrained (``None``): ``"unconstrained"``. ``S_min = S_max = S_true``: ``"speed-fixed"``.
     ``S_min < S_true < S_max``: ``"unconstrained"`` -- the bound is inactive at the truth, so
-    asymptotically it changes nothing (fig. 6b's [0, 3 S_true] on a straight array). Anything
-    else (an equality at another speed, or the true speed on a one-sided bound): ``None``, no
+    asymptotically it changes nothing (fig. 6b's [0, 3 S_true] on a straight array). Course,
+    range and bearing bounds count the same way: inactive at the truth (it lies strictly
+    inside, or the arc is the whole circle) they change nothing; the known side is inactive
+    (the contact is off the array axis). Anything else (an equality at another speed, the
+    truth on a one-sided bound, a course or range bound active at the truth): ``None``, no
     Gaussian bound applies.
     """
     if constraint is None:
         return "unconstrained"
-    lo, hi = constraint.speed_min, constraint.speed_max
+    for arc in (constraint.course_deg, constraint.bearing_deg):  # offsets about the truth (deg)
+        if arc is not None and not (_inside(*arc, 0.0) or arc[1] - arc[0] >= 360.0):
+            return None
+    if constraint.range is not None and not _inside(*constraint.range, 1.0):  # multiples of the truth
+        return None
+    if constraint.speed is None:
+        return "unconstrained"
+    lo, hi = constraint.speed
     if math.isclose(lo, 1.0, rel_tol=1e-12) and math.isclose(hi, 1.0, rel_tol=1e-12):
         return "speed-fixed"
     if lo < 1.0 < hi:

@@ -35,6 +35,7 @@ def scenario_file(tmp_path: Path, lines: dict | None = None, name: str = "tiny.t
     return path
 
 
+INEQUALITY = 'label = "inequality"  # figure 6b: S_min = 0, S_max = 3 S_true\nspeed_min = 0.0\nspeed_max = 3.0'
 TINY_GRID = {'frequency = { start = 0.1, stop = 10.0, num = 61, spacing = "log" }': "frequency = [0.5, 1.0, 2.0]",
              "samples = 100": "samples = 30"}
 
@@ -99,6 +100,48 @@ def test_figure_selects_one_noise_level(tmp_path, capsys):
     assert code == 2 and "--delay-std 3e-05: not in the table (it holds 1e-05, 5e-05)" in err
 
 
+USER_MODES = {INEQUALITY: 'label = "speed+course"\nspeed = [0.0, 2.0]\ncourse_deg = [-10.0, 10.0]\n\n'
+              '[[constraint]]\nlabel = "near"\nrange = [0.9, 1.1]\nreference_time_s = 6.0\nknown_side = true',
+              'label = "equality"    # figure 6a: S_min = S_max = S_true': 'label = "fixed"'}
+
+
+def test_user_modes_solve_sweep_and_draw_their_ratio_figure(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    scn = scenario_file(tmp_path, lines={**TINY_GRID, **USER_MODES}, name="user.toml")
+    code, out, err = run_cli(capsys, "solve", scn, "--frequency", "2")
+    assert code == 0, err
+    # fig6's truth: speed 0.01 L/s on course 045, range 80 L; the modes print their absolute bounds
+    assert "speed+course: speed in [0, 0.02] L/s; course in [35, 55] deg" in out
+    assert "near: range_at(6) in [72, 88] L; known side: offset_at(0) >= 0 L" in out
+    out_table = tmp_path / "user.parquet"
+    assert run_cli(capsys, "sweep", scn, "--out", out_table, "--workers", "1", "--quiet")[0] == 0
+    table = storage.read_table(out_table)
+    assert set(table["mode"]) == {"unconstrained", "fixed", "speed+course", "near"}
+    assert set(table.loc[table["mode"] == "unconstrained", "constraints"]) == {""}
+    png = tmp_path / "ratio.png"
+    code, stdout, err = run_cli(capsys, "figure", "ratio", "--from", out_table, "--mode", "speed+course", "--out", png)
+    assert code == 0 and stdout.strip() == str(png) and png.stat().st_size > 0, err
+    code, _, err = run_cli(capsys, "figure", "ratio", "--from", out_table, "--out", png)
+    assert code == 2 and "pick one of ['fixed', 'speed+course', 'near']" in err and len(err.strip().splitlines()) == 1
+    code, _, err = run_cli(capsys, "figure", "ratio", "--from", out_table, "--mode", "nope", "--out", png)
+    assert code == 2 and "no rows of constrained mode 'nope'" in err
+    code, _, err = run_cli(capsys, "figure", "fig6a", "--from", out_table, "--out", png)
+    assert code == 2 and "mode 'equality'" in err and "ctma figure ratio --mode LABEL" in err
+    code, _, err = run_cli(capsys, "figure", "fig6a", "--from", out_table, "--mode", "near", "--out", png)
+    assert code == 2 and "ctma figure ratio --mode near" in err
+    code, _, err = run_cli(capsys, "figure", "ratio", "--out", png)
+    assert code == 2 and "--scenario" in err
+    # Without a table: the ratio figure sweeps the scenario given.
+    fresh = tmp_path / "fresh.png"
+    code, _, err = run_cli(capsys, "figure", "ratio", "--scenario", scn, "--mode", "near", "--out", fresh,
+                           "--workers", "1", "--quiet")
+    assert code == 0 and fresh.stat().st_size > 0, err
+    code, out, err = run_cli(capsys, "compare", scn, "--solver", "gauss-newton", "--workers", "1", "--quiet")
+    assert code == 0, err
+    assert any(line.split()[:2] == ["gauss-newton", "near"] and line.endswith("known side: offset_at(0) >= 0 L")
+               for line in out.splitlines())
+
+
 def test_compare_prints_one_line_per_solver_and_mode(tmp_path, capsys):
     solvers = [s for s in ("gauss-newton", "scipy-slsqp") if s in ctma.available_solvers()]
     scn = scenario_file(tmp_path, lines=TINY_GRID)
@@ -132,6 +175,36 @@ def test_bad_scenario_file_is_one_line_naming_the_file(tmp_path, capsys, case):
     assert code == 2 and out == ""
     assert len(err.strip().splitlines()) == 1, err
     assert str(path) in err and expected in err
+
+
+BAD_CONSTRAINT_FILES = {  # name -> (the second [[constraint]] table's keys, key named, text the message must contain)
+    "both-speed-forms": ("speed = [0.0, 3.0]\nspeed_max = 3.0", "speed", "not both"),
+    "speed-lo-above-hi": ("speed = [3.0, 0.0]", "speed", "speed = [3.0, 0.0]: needs lo <= hi"),
+    "speed-not-a-list": ('speed = "fast"', "speed", "speed = 'fast': expected a list of two numbers"),
+    "course-three-numbers": ("course_deg = [-10.0, 0.0, 10.0]", "course_deg", "expected a list of two numbers"),
+    "course-too-wide": ("course_deg = [-190.0, 180.0]", "course_deg", "370 deg wide; at most 360"),
+    "bearing-lo-above-hi": ("bearing_deg = [1.0, -1.0]", "bearing_deg", "needs lo <= hi"),
+    "range-negative": ("range = [-1.0, inf]", "range", "range = [-1.0, inf]: must be >= 0"),
+    "range-inf-below": ("range = [-inf, 2.0]", "range", "only the upper end may be inf"),
+    "reference-not-a-sample": ("range = [0.5, inf]\nreference_time_s = 10.0", "reference_time_s",
+                               "reference_time_s = 10.0: not a sample time k T (T = 6 s, k = 0..99)"),
+    "reference-without-range": ("speed = [0.0, 3.0]\nreference_time_s = 6.0", "reference_time_s",
+                                "applies to range and bearing_deg bounds only"),
+    "known-side-not-bool": ('known_side = "yes"', "known_side", "known_side = 'yes': expected true or false"),
+    "unknown-key": ("speed = [0.0, 3.0]\nheading_deg = [0.0, 1.0]", "heading_deg", "unknown key"),
+    "bounds-nothing": ("", None, "bounds nothing"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_CONSTRAINT_FILES))
+def test_malformed_constraint_is_one_line_naming_file_table_and_key(tmp_path, capsys, case):
+    table, key, expected = BAD_CONSTRAINT_FILES[case]
+    path = scenario_file(tmp_path, name=f"{case}.toml", lines={INEQUALITY: f'label = "inequality"\n{table}'})
+    code, out, err = run_cli(capsys, "solve", path)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    where = f"{path}: [constraint] #2 ('inequality')" + (f" {key}" if key else ":")
+    assert where in err and expected in err, err
 
 
 @pytest.mark.parametrize("argv, expected", [

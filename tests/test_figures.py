@@ -31,10 +31,12 @@ GRIDS = {
 
 
 def _importable_solvers() -> list[str]:
-    """The paper's estimator, one NLP solver to overlay, and one solver that refuses speed bounds
-    (its per-solver constrained figures must say so); the figures do not depend on which."""
+    """The paper's estimator, one constrained solver to overlay, and one solver that refuses
+    constraints (its per-solver constrained figures must say so); the figures do not depend on
+    which. (sqp-box, not ipopt: the brief keeps tests on gauss-newton and sqp-box while the other
+    solvers are rewritten.)"""
     out = []
-    for name in ("gauss-newton", "ipopt", "scipy-lsq"):
+    for name in ("gauss-newton", "sqp-box", "scipy-lsq"):
         try:
             get_solver(name)
         except (ImportError, ValueError):  # registered, but its module is not written or its library missing
@@ -46,9 +48,11 @@ def _importable_solvers() -> list[str]:
 SOLVERS = _importable_solvers()
 
 
-def sweep_rows(scenario_name: str, frequencies, amplitudes, runs: int, solvers, levels=None) -> pd.DataFrame:
-    """Long table rows per the sweep-table contract, built directly from ctma.solve."""
-    scn = ctma.load_scenario(scenario_name)
+def sweep_rows(scenario_name, frequencies, amplitudes, runs: int, solvers, levels=None) -> pd.DataFrame:
+    """Long table rows per the sweep-table contract, built directly from ctma.solve
+    (``scenario_name``: a built-in's name or a Scenario)."""
+    scn = scenario_name if isinstance(scenario_name, ctma.Scenario) else ctma.load_scenario(scenario_name)
+    scenario_name = scn.name
     seed = scn.sweep["seed"]
     rows = []
     for f, a, level, run in itertools.product(frequencies, amplitudes, levels or scn.delay_stds, range(runs)):
@@ -62,7 +66,8 @@ def sweep_rows(scenario_name: str, frequencies, amplitudes, runs: int, solvers, 
                 lo, hi = problem.speed_bounds or (math.nan, math.nan)
                 row = dict(scenario=scenario_name, solver=solver, mode=mode, frequency=f, amplitude=a,
                            delay_std_s=level, run=run, seed=seed, phase_deg=case.phase_deg, speed_min=lo,
-                           speed_max=hi, success=res.success, status=res.status.name, message=res.message,
+                           speed_max=hi, constraints="; ".join(c.describe() for c in problem.constraints),
+                           success=res.success, status=res.status.name, message=res.message,
                            iterations=res.iterations, evaluations=res.evaluations,
                            solve_time=res.solve_time, cost=res.cost, max_violation=res.max_violation,
                            mirror=ctma.is_mirror(res.x, problem))
@@ -442,3 +447,92 @@ def test_efficiency_needs_the_scenario(tables):
     ax = figures.draw_efficiency(tables["crlb"].assign(scenario="my-straight-array"), "gauss-newton",
                                  scenario=ctma.load_scenario("crlb")).axes[0]
     assert _line(ax, "range, unconstrained")
+
+
+# -- the generic ratio figure: any mode against unconstrained ----------------------------------
+USER_SETTINGS = [{"label": "speed+course", "speed": [0.0, 2.0], "course_deg": [-10.0, 10.0]},
+                 {"label": "near", "range": [0.9, 1.1], "reference_time_s": 6.0, "known_side": True}]
+# fig6's truth: 0.01 L/s on course 045, 80 L at bearing 135 (parallel tracks: 80 L at every t)
+USER_TEXT = {"speed+course": "speed in [0, 0.02] L/s; course in [35, 55] deg",
+             "near": "range_at(6) in [72, 88] L; known side: offset_at(0) >= 0 L"}
+
+
+@pytest.fixture(scope="module")
+def user_table() -> pd.DataFrame:
+    data = ctma.load_scenario("fig6").to_dict()
+    data["constraint"] += USER_SETTINGS
+    scn = ctma.Scenario.from_dict(data, source="<fig6 + user modes>")
+    return sweep_rows(scn, solvers=[s for s in SOLVERS if s != "scipy-lsq"], **GRIDS["fig6"])
+
+
+def test_user_modes_carry_their_constraints(user_table):
+    for mode, text in USER_TEXT.items():
+        assert set(user_table.loc[user_table["mode"] == mode, "constraints"]) == {text}
+
+
+@pytest.mark.parametrize("mode", list(USER_TEXT))
+def test_generic_ratio_lines_hold_the_ratios_of_the_table(user_table, mode):
+    ax = figures.draw_ratio(user_table, mode, "gauss-newton").axes[0]
+    _check_frequency_axis(ax)
+    assert ax.get_yscale() == "log"
+    title = ax.get_title()
+    assert f"mode {mode!r}" in title and "gauss-newton" in title
+    assert USER_TEXT[mode] in title.replace("\n", " ").replace("\\$", "$")
+    amplitude = GRIDS["fig6"]["amplitudes"][0]
+    for p in PARAMS:
+        expected = [_expected_ratio(user_table, "gauss-newton", mode, f, amplitude, p)
+                    for f in GRIDS["fig6"]["frequencies"]]
+        label = p + (" (all masked)" if np.all(np.isnan(expected)) else "")
+        x, y = _xy(_line(ax, label))
+        np.testing.assert_allclose(x, GRIDS["fig6"]["frequencies"], rtol=0)
+        np.testing.assert_allclose(y, expected, rtol=1e-12, equal_nan=True)
+    assert set(_line(ax, "ratio 1 (no improvement)").get_ydata()) == {1.0}
+
+
+def test_generic_ratio_of_a_paper_mode_equals_figure_6a(user_table):
+    generic = figures.draw_ratio(user_table, "equality", "gauss-newton").axes[0]
+    paper = figures.draw_fig6a(user_table, "gauss-newton").axes[0]
+    for p in ("range", "speed", "course"):
+        np.testing.assert_array_equal(_xy(_line(generic, p))[1], _xy(_line(paper, p))[1])
+
+
+def test_generic_ratio_refusals_and_theory_hook(user_table):
+    with pytest.raises(figures.FigureDataError, match=r"pick one of \['equality', 'inequality', 'speed\+course', "
+                                                      r"'near'\]"):
+        figures.draw_ratio(user_table, solver="gauss-newton")
+    with pytest.raises(figures.FigureDataError, match="no rows of constrained mode 'far'"):
+        figures.draw_ratio(user_table, "far", "gauss-newton")
+    two = pd.concat([user_table, user_table.assign(scenario="other")], ignore_index=True)
+    with pytest.raises(figures.FigureDataError, match="one scenario"):
+        figures.draw_ratio(two, "near", "gauss-newton")
+    data = ctma.load_scenario("fig6").to_dict()
+    data["constraint"] += USER_SETTINGS
+    ax = figures.draw_ratio(two, "near", "gauss-newton", scenario=ctma.Scenario.from_dict(data)).axes[0]
+    assert len(_xy(_line(ax, "range"))[0]) == len(GRIDS["fig6"]["frequencies"])  # the fig6 rows only
+    single = user_table[user_table["mode"].isin(["unconstrained", "near"])]
+    ax = figures.draw_ratio(single, solver="gauss-newton", theory={"mine": ([0.5, 2.0], [1.0, 1.0])}).axes[0]
+    assert "mode 'near'" in ax.get_title() and _line(ax, "theory: mine")
+    assert not _theory_lines(figures.draw_ratio(single, solver="gauss-newton").axes[0])
+
+
+def test_paper_layouts_name_a_user_mode_by_its_constraints(user_table):
+    ax = figures.draw_fig9a(user_table, "gauss-newton", theory=None).axes[0]
+    labels = [l.get_label() for l in ax.lines]
+    for mode, text in USER_TEXT.items():
+        assert f"{mode}: {text}" in labels
+    assert "equality: $S_{min}/S_{true}$ = 1, $S_{max}/S_{true}$ = 1" in labels
+    # A table written before the constraints column names speed bounds as before.
+    old = figures.draw_fig9a(user_table[user_table["mode"].isin(["unconstrained", "inequality"])]
+                             .drop(columns="constraints"), "gauss-newton", theory=None).axes[0]
+    assert "inequality: $S_{min}/S_{true}$ = 0, $S_{max}/S_{true}$ = 3" in [l.get_label() for l in old.lines]
+
+
+def test_save_figures_draws_the_generic_ratio_for_user_modes_only(user_table, tmp_path):
+    paths = figures.save_figures(user_table, tmp_path, solvers=["gauss-newton"], theory=False)
+    assert sorted(p.name for p in paths) == ["fig6a_gauss-newton.png", "fig6b_gauss-newton.png",
+                                             "ratio_fig6_near_gauss-newton.png",
+                                             "ratio_fig6_speed_course_gauss-newton.png"]
+    assert figures.ratio_modes(user_table, "fig6") == ["speed+course", "near"]
+    assert figures.ratio_modes(user_table.assign(scenario="fig8"), "fig8") == []     # figure 9 draws them all
+    assert figures.ratio_modes(user_table.assign(scenario="mine"), "mine") == ["equality", "inequality",
+                                                                              "speed+course", "near"]

@@ -287,6 +287,70 @@ def test_store_written_before_the_noise_key_is_refused(tmp_path):
         harness.sweep(scn, ["gauss-newton"], out=out)
 
 
+def test_constraints_column_describes_each_modes_problem():
+    """``constraints`` is the mode's Problem's constraints described; speed_min/speed_max the speed
+    constraint's bounds in L/s (NaN without one); max_violation the Problem's own, recomputed."""
+    data = tiny(runs=1).to_dict()
+    data["constraint"].append({"label": "mix", "speed": [0.0, 2.0], "course_deg": [-10.0, 10.0],
+                               "range": [0.5, float("inf")], "known_side": True})
+    data["constraint"].append({"label": "side only", "known_side": True})
+    scn = ctma.Scenario.from_dict(data, source="<mixed>")
+    table = harness.sweep(scn, ["gauss-newton"])
+    assert pd.api.types.is_string_dtype(table["constraints"])
+    by_mode = table.groupby("mode")["constraints"].unique()
+    # fig8's truth: 0.01 L/s on course 045 at 80 L; the settings are relative to it
+    assert list(by_mode["unconstrained"]) == [""]
+    assert list(by_mode["equality"]) == ["speed = 0.01 L/s"]
+    assert list(by_mode["inequality"]) == ["speed in [0, 0.03] L/s"]
+    assert list(by_mode["mix"]) == ["speed in [0, 0.02] L/s; course in [35, 55] deg; range_at(0) >= 40 L; "
+                                    "known side: offset_at(0) >= 0 L"]
+    assert list(by_mode["side only"]) == ["known side: offset_at(0) >= 0 L"]
+    side = table[table["mode"] == "side only"]
+    assert side["speed_min"].isna().all() and side["speed_max"].isna().all()
+    mix = table[table["mode"] == "mix"]
+    np.testing.assert_array_equal(mix["speed_min"], 0.0)
+    np.testing.assert_allclose(mix["speed_max"], 0.02, rtol=1e-15)
+    for row in mix.itertuples():
+        case = scn.realize(row.frequency, row.amplitude, seed=np.random.SeedSequence([scn.sweep["seed"], row.run]))
+        problem = case.modes["mix"]
+        x = np.array([row.x_rx, row.x_ry, row.x_vx, row.x_vy])
+        scales = np.array([0.02, 1.0, 40.0, 1.0])  # S_max, 1 deg, the range bound, the offset floor 1 L
+        assert row.max_violation == pytest.approx(float(np.max(problem.violations(x) / scales)), abs=1e-15)
+
+
+def test_store_with_general_settings_resumes(tmp_path):
+    """The provenance of a setting with range = [lo, inf] round-trips (JSON Infinity), so a rerun resumes."""
+    data = tiny(runs=1).to_dict()
+    data["constraint"] = [{"label": "far", "range": [0.5, float("inf")], "bearing_deg": [-5.0, 5.0],
+                           "reference_time_s": 6.0}]
+    scn = ctma.Scenario.from_dict(data, source="<far>")
+    out = tmp_path / "far.parquet"
+    first = harness.sweep(scn, ["gauss-newton"], out=out)
+    parts = sorted((tmp_path / "far.parquet.parts").glob("part-*.parquet"))
+    again = harness.sweep(ctma.Scenario.from_dict(scn.to_dict(), source="<far>"), ["gauss-newton"], out=out)
+    assert sorted((tmp_path / "far.parquet.parts").glob("part-*.parquet")) == parts  # nothing re-solved
+    pd.testing.assert_frame_equal(again, first, check_exact=True)
+    recorded = storage.read_provenance(out)["scenario"]
+    assert ctma.Scenario.from_dict(recorded) == scn
+
+
+def test_store_of_an_older_table_version_is_refused_and_its_table_still_reads(tmp_path):
+    out = tmp_path / "t.parquet"
+    scn = tiny(runs=1)
+    old = harness.provenance(scn, {})
+    del old["table"]  # what a store written before the constraints column recorded
+    with storage.TableStore(out, old):
+        pass
+    with pytest.raises(storage.StoreError, match="sweep table version 1, this sweep writes version 2.*re-run"):
+        harness.sweep(scn, ["gauss-newton"], out=out)
+    # A version-1 table file: no constraints column; it is filled from the speed bounds.
+    table = harness.sweep(scn, ["gauss-newton"]).drop(columns="constraints")
+    table.to_csv(tmp_path / "old.csv", index=False)
+    again = storage.read_table(tmp_path / "old.csv")
+    expected = {"unconstrained": "", "equality": "speed = 0.01 L/s", "inequality": "speed in [0, 0.03] L/s"}
+    assert [expected[m] for m in again["mode"]] == list(again["constraints"])
+
+
 def test_time_shares_sum_to_one():
     table = pd.DataFrame({"solver": ["a", "b", "a"], "solve_time": [1.0, 2.0, 1.0]})
     shares = harness.time_shares(table)

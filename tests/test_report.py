@@ -100,7 +100,7 @@ def expected_numbers(table: pd.DataFrame) -> dict:
                 "SGM time (ms, shift 10)": math.exp(sum(math.log(t + 10.0) for t in times) / len(times)) - 10.0,
                 "median iterations": statistics.median(r["iterations"] for r in ok),
                 "median evaluations": statistics.median(r["evaluations"] for r in ok),
-                "max violation (L/s)": max(r["max_violation"] for r in ok),
+                "max violation (scaled)": max(r["max_violation"] for r in ok),
                 **{f"RMS {p} ({u})": math.sqrt(sum(r[f"err_{p}"] ** 2 for r in ok) / len(ok))
                    for p, u in PARAMS.items()},
                 "max cost gap": max(gaps), "gaps > 1e-06": sum(g > 1e-6 for g in gaps),
@@ -177,6 +177,24 @@ def test_figure_links_are_relative_and_resolve(written):
     (link,) = [line.split("](")[1].rstrip(")") for line in other.splitlines() if "fig4" in line]
     assert not os.path.isabs(link)
     assert (path.parent / link).resolve() == outside.resolve()
+
+
+def test_modes_table_describes_whatever_constraints_a_mode_has(tmp_path):
+    texts = {"unconstrained": "", "equality": "speed = 0.01 L/s",
+             "mix": "speed in [0, 0.02] L/s; course in [350, 20] deg; range_at(6) >= 40 L; known side: offset_at(0) >= 0 L"}
+    base = synthetic_table()
+    rows = [base.assign(mode=mode, constraints=text) for mode, text in texts.items()]
+    table = pd.concat(rows, ignore_index=True)
+    figure = tmp_path / "ratio_fig6_mix_alpha.png"
+    figure.write_bytes(b"not really an image")
+    text = section(report.write_report({"fig6": table}, tmp_path, [figure]).read_text(), "fig6")
+    (modes,) = [t for t in parse_tables(text) if t and list(t[0]) == ["mode", "constraints"]]
+    assert {row["mode"]: row["constraints"] for row in modes} == {**texts, "unconstrained": "none"}
+    assert "ratio_fig6_mix_alpha" in text      # the generic ratio figure is linked in its scenario's section
+    summary = report.summarize(table)
+    assert dict(zip(summary["mode"], summary["constraints"])) == {**texts, "unconstrained": "none"}
+    # A hand-made table without the column says so rather than guessing (read_table fills an old one).
+    assert set(report.modes_table(base)["constraints"]) == {"n/a"}
 
 
 def test_shifted_geometric_mean_closed_form():

@@ -26,6 +26,7 @@ def test_builtin_defaults_per_figure():
     fig6 = ctma.load_scenario("fig6")
     assert fig6.mode_names == ["unconstrained", "equality", "inequality"]
     assert [(c.speed_min, c.speed_max) for c in fig6.constraints] == [(1.0, 1.0), (0.0, 3.0)]
+    assert all(c.course_deg is c.range is c.bearing_deg is None and not c.known_side for c in fig6.constraints)
     fig8 = ctma.load_scenario("fig8")
     assert fig8.noise["delay_std_s"] ** 2 == pytest.approx(2.5e-9)
     assert fig8.sweep["runs"] == 30 and fig8.perturbation["random_phase"]
@@ -77,8 +78,10 @@ BAD = [
     ("[sampling]\nsamples = 'many'\n", r"\[sampling\] samples = 'many': expected an integer"),
     ("[sampling]\nsamples = 2\n", r"\[sampling\] samples = 2: must be >= 3"),
     ("[geometry]\nsensor_spacing_m = -250.0\n", r"\[geometry\] sensor_spacing_m = -250.0: must be > 0"),
-    ("[[constraint]]\nlabel='a'\nspeed_min = 2.0\nspeed_max = 1.0\n", r"\[constraint\] speed_min = 2.0: S_min > S_max"),
-    ("[[constraint]]\nlabel='a'\nspeed_min = -1.0\nspeed_max = 1.0\n", r"\[constraint\] speed_min = -1.0: must be >= 0"),
+    ("[[constraint]]\nlabel='a'\nspeed_min = 2.0\nspeed_max = 1.0\n",
+     r"\[constraint\] #1 \('a'\) speed_min = 2.0: S_min > S_max"),
+    ("[[constraint]]\nlabel='a'\nspeed_min = -1.0\nspeed_max = 1.0\n",
+     r"\[constraint\] #1 \('a'\) speed_min = -1.0: must be >= 0"),
     ("[perturbation]\nmodel = 'wobble'\n", r"\[perturbation\] model = 'wobble': must be one of"),
     ("[perturbation]\nrandom_phase = 1\n", r"\[perturbation\] random_phase = 1: expected true or false"),
     ("[sweep]\nfrequency = { start = 0.1, stop = 10.0 }\n", r"\[sweep\] frequency.num: missing"),
@@ -157,3 +160,199 @@ def test_realize_at_a_noise_level():
     assert ctma.Scenario.from_dict(d).realize(delay_std_s=1e-6).problem.sigma == 1e-3
     with pytest.raises(ValueError, match="delay_std_s must be"):
         s.realize(delay_std_s=-1e-6)
+
+
+# -- [[constraint]] settings: bounds relative to the truth (DESIGN section 6) ----------------------
+# A geometry with relative motion, so that range and bearing change over the window: the contact
+# runs at 0.02 L/s on course 350 (the course arcs below cross north), the observer at 0.01 L/s on 045.
+S0, HEADING, SPEED, COURSE, RANGE, BEARING, T, N = 0.01, 45.0, 0.02, 350.0, 80.0, 135.0, 6.0, 100
+
+
+def hand_polar(t: float) -> tuple[float, float]:
+    """True range (L) and bearing (deg) of r(t) from the middle sensor's assumed position at t, by hand:
+    a_2(t) = S0 t u(H) - 2 u(H) and r(0) = a_2(0) + R u(B), so r(t) - a_2(t) = R u(B) + t (S u(C) - S0 u(H)),
+    u(angle) = (sin, cos) of the angle clockwise from north."""
+    def u(deg):
+        return np.array([np.sin(np.radians(deg)), np.cos(np.radians(deg))])
+
+    d = RANGE * u(BEARING) + t * (SPEED * u(COURSE) - S0 * u(HEADING))
+    return float(np.hypot(*d)), float(np.degrees(np.arctan2(d[0], d[1])) % 360.0)
+
+
+def moving(*settings: dict) -> dict:
+    return {"name": "moving", "observer": {"speed": S0, "heading_deg": HEADING},
+            "contact": {"range": RANGE, "bearing_deg": BEARING, "speed": SPEED, "course_deg": COURSE},
+            "sampling": {"samples": N, "interval_s": T}, "constraint": list(settings)}
+
+
+def mode(setting: dict) -> ctma.Problem:
+    return ctma.Scenario.from_dict(moving({"label": "m", **setting})).realize(1.0, 0.0).modes["m"]
+
+
+def same(value: float, expected: float, angular: bool) -> bool:
+    """Equal to round-off; angles modulo 360 deg (350 + 10 may come out as 0 or as 360 - 1e-13)."""
+    gap = (value - expected + 180.0) % 360.0 - 180.0 if angular else value - expected
+    return abs(gap) <= 1e-9 * max(1.0, abs(expected))
+
+
+def only(problem) -> ctma.Constraint:
+    (c,) = problem.constraints
+    return c
+
+
+def test_hand_geometry_moves():
+    r0, b0 = hand_polar(0.0)
+    assert (r0, b0) == pytest.approx((RANGE, BEARING))
+    assert abs(hand_polar(120.0)[0] - RANGE) > 1.0  # range and bearing change: t_ref matters
+
+
+@pytest.mark.parametrize("form", [{"speed": [0.5, 2.0]}, {"speed_min": 0.5, "speed_max": 2.0}])
+def test_speed_bound_in_either_form(form):
+    c = only(mode(form))
+    assert c.q == ctma.speed() and c.lo == pytest.approx(0.5 * SPEED, rel=1e-15) and c.hi == pytest.approx(2 * SPEED)
+    assert mode(form).speed_bounds == pytest.approx((0.01, 0.04))
+
+
+def test_course_arc_crosses_north_about_course_350():
+    p = mode({"course_deg": [-10.0, 20.0]})
+    c = only(p)
+    assert c.q == ctma.course() and c.lo == pytest.approx(340.0) and c.hi == pytest.approx(10.0)
+    (b,) = p.bounds
+    assert (b.lower, b.upper) == pytest.approx((340.0, 370.0))
+    for course, feasible in ((345.0, True), (5.0, True), (335.0, False), (15.0, False)):
+        x = np.array([0.0, 0.0, *(0.02 * unit(course))])
+        assert (p.violations(x)[0] == 0.0) == feasible, course
+
+
+def test_full_and_zero_width_course_arcs():
+    full = only(mode({"course_deg": [-180.0, 180.0]}))
+    assert full.hi - full.lo == pytest.approx(360.0) and not full.is_equality
+    fixed = only(mode({"course_deg": [0.0, 0.0]}))
+    assert fixed.is_equality and fixed.lo == pytest.approx(COURSE)
+
+
+def test_range_with_no_upper_bound_at_a_reference_time():
+    c = only(mode({"range": [0.5, float("inf")], "reference_time_s": 60.0}))
+    r60, _ = hand_polar(60.0)
+    assert c.q == ctma.range_at(60.0) and c.hi is None
+    assert c.lo == pytest.approx(0.5 * r60, rel=1e-12)
+    c = only(mode({"range": [0.9, 1.1]}))        # default reference time 0: the scenario's range
+    assert c.q == ctma.range_at(0.0) and (c.lo, c.hi) == pytest.approx((72.0, 88.0), rel=1e-12)
+
+
+def test_bearing_arc_at_a_reference_time():
+    c = only(mode({"bearing_deg": [-2.0, 3.0], "reference_time_s": 120.0}))
+    _, b120 = hand_polar(120.0)
+    assert c.q == ctma.bearing_at(120.0)
+    assert (c.lo, c.hi) == pytest.approx((b120 - 2.0, b120 + 3.0), rel=1e-12)
+
+
+def test_known_side_is_the_problems_own():
+    p = mode({"known_side": True})
+    c = only(p)
+    assert c.label == "known side" and c.q == ctma.offset_at(0.0) and (c.lo, c.hi) == (0.0, None)  # starboard
+    assert [k.describe() for k in p.constraints] == [k.describe() for k in p.with_constraints().with_known_side()
+                                                     .constraints]
+
+
+def test_mixed_setting_gives_every_constraint_and_the_truth_is_feasible():
+    setting = {"speed": [0.0, 2.0], "course_deg": [-10.0, 10.0], "range": [0.5, float("inf")],
+               "bearing_deg": [-1.0, 1.0], "reference_time_s": 6.0, "known_side": True}
+    scn = ctma.Scenario.from_dict(moving({"label": "mix", **setting}, {"label": "slow", "speed_max": 1, "speed_min": 0}))
+    case = scn.realize(1.0, 0.0)
+    p = case.modes["mix"]
+    assert [c.q for c in p.constraints] == [ctma.speed(), ctma.course(), ctma.range_at(6.0), ctma.bearing_at(6.0),
+                                            ctma.offset_at(0.0)]
+    r6, b6 = hand_polar(6.0)
+    expected = [(0.0, 0.04), (340.0, 0.0), (0.5 * r6, None), (b6 - 1.0, b6 + 1.0), (0.0, None)]
+    for c, (lo, hi) in zip(p.constraints, expected):
+        assert same(c.lo, lo, c.q.angular), (c, lo)
+        assert (c.hi is None) if hi is None else same(c.hi, hi, c.q.angular), (c, hi)
+    assert p.max_violation(case.truth) == 0.0
+    assert scn.mode_names == ["unconstrained", "mix", "slow"]
+    assert case.modes["unconstrained"].constraints == ()
+    # The setting's own method gives the same constraints for this case.
+    assert scn.constraints[0].constraints_for(case.truth, case.problem) == p.constraints
+    again = ctma.Scenario.from_dict(scn.to_dict())
+    assert again == scn and again.constraints[0].range == (0.5, float("inf"))
+
+
+def test_lone_constraint_table_with_new_keys():
+    s = ctma.Scenario.from_dict({**moving(), "constraint": {"known_side": True}})
+    assert s.mode_names == ["unconstrained", "constrained"]
+
+
+def test_attained_bound_of_general_settings():
+    from constrained_tma import theory
+    from constrained_tma.scenario import ConstraintSetting as Setting
+
+    assert theory.attained_bound(Setting("a", course_deg=(-10.0, 10.0), range=(0.5, float("inf")))) == "unconstrained"
+    assert theory.attained_bound(Setting("b", 1.0, 1.0, bearing_deg=(-1.0, 1.0), known_side=True)) == "speed-fixed"
+    assert theory.attained_bound(Setting("c", course_deg=(0.0, 10.0))) is None      # the truth on the arc's end
+    assert theory.attained_bound(Setting("d", range=(1.0, 1.0))) is None
+    assert theory.attained_bound(Setting("e", 0.0, 3.0, course_deg=(-180.0, 180.0))) == "unconstrained"
+
+
+BAD_CONSTRAINTS = [  # (table lines, key, expected text); the table is [[constraint]] #2 labelled 'b'
+    ("speed = [0.5, 2.0]\nspeed_min = 0.5", "speed", "not both"),
+    ("speed_min = 0.5", "speed_max", "missing"),
+    ("speed = [2.0, 1.0]", "speed", "= [2.0, 1.0]: needs lo <= hi"),
+    ("speed = [-1.0, 1.0]", "speed", "must be >= 0"),
+    ("speed = [1.0, inf]", "speed", "must be finite"),
+    ("speed = 1.0", "speed", "= 1.0: expected a list of two numbers"),
+    ("course_deg = [10.0, -10.0]", "course_deg", "needs lo <= hi"),
+    ("course_deg = [-200.0, 200.0]", "course_deg", "400 deg wide; at most 360"),
+    ("course_deg = [1.0, 2.0, 3.0]", "course_deg", "expected a list of two numbers"),
+    ("course_deg = [0.0, nan]", "course_deg", "must be finite"),
+    ("bearing_deg = ['a', 'b']", "bearing_deg", "expected a list of two numbers"),
+    ("bearing_deg = [true, 1.0]", "bearing_deg", "expected a list of two numbers"),
+    ("range = [2.0, 1.0]", "range", "needs lo <= hi"),
+    ("range = [-0.5, 1.0]", "range", "must be >= 0"),
+    ("range = [-inf, 1.0]", "range", "only the upper end may be inf"),
+    ("range = 'far'", "range", "expected a list of two numbers"),
+    ("range = [0.5, 2.0]\nreference_time_s = 7.0", "reference_time_s", "= 7.0: not a sample time k T (T = 6 s"),
+    ("range = [0.5, 2.0]\nreference_time_s = 600.0", "reference_time_s", "not a sample time"),
+    ("range = [0.5, 2.0]\nreference_time_s = -6.0", "reference_time_s", "not a sample time"),
+    ("range = [0.5, 2.0]\nreference_time_s = 'noon'", "reference_time_s", "expected a finite number"),
+    ("speed = [0.0, 2.0]\nreference_time_s = 6.0", "reference_time_s", "applies to range and bearing_deg"),
+    ("known_side = 1", "known_side", "= 1: expected true or false"),
+    ("known_side = false", "", "bounds nothing"),
+    ("", "", "bounds nothing"),
+    ("colour = 'red'\nspeed = [0.0, 1.0]", "colour", "unknown key"),
+]
+
+
+@pytest.mark.parametrize("lines, key, message", BAD_CONSTRAINTS, ids=[f"{k or 'table'}-{i}" for i, (_, k, _)
+                                                                      in enumerate(BAD_CONSTRAINTS)])
+def test_malformed_constraint_names_file_table_and_key(tmp_path, lines, key, message):
+    f = tmp_path / "bad.toml"
+    f.write_text(f"[[constraint]]\nlabel = 'a'\nspeed = [1.0, 1.0]\n\n[[constraint]]\nlabel = 'b'\n{lines}\n")
+    with pytest.raises(ctma.ScenarioError) as info:
+        ctma.load_scenario(f)
+    text = str(info.value)
+    assert text.startswith(f"{f}: [constraint] #2 ('b')" + (f" {key}" if key else ":")), text
+    assert message in text, text
+
+
+def test_constraint_errors_of_the_label_and_of_a_motionless_contact():
+    with pytest.raises(ctma.ScenarioError, match=r"<dict>: \[constraint\] #2 label: missing"):
+        ctma.Scenario.from_dict(moving({"label": "a", "speed": [0, 1]}, {"speed": [0, 1]}))
+    with pytest.raises(ctma.ScenarioError, match=r"label = 'unconstrained': must be non-empty"):
+        ctma.Scenario.from_dict(moving({"label": "unconstrained", "speed": [0, 1]}))
+    with pytest.raises(ctma.ScenarioError, match=r"duplicate labels \['a', 'a'\]"):
+        ctma.Scenario.from_dict(moving({"label": "a", "speed": [0, 1]}, {"label": "a", "known_side": True}))
+    still = moving({"label": "c", "course_deg": [-5, 5]})
+    still["contact"]["speed"] = 0.0
+    with pytest.raises(ctma.ScenarioError, match=r"\('c'\) course_deg = \[-5, 5\]: the true course .* undefined"):
+        ctma.Scenario.from_dict(still)
+
+
+def test_reference_time_within_round_off_of_a_sample_time():
+    d = moving({"label": "m", "bearing_deg": [-1.0, 1.0], "reference_time_s": 0.3})
+    d["sampling"]["interval_s"] = 0.1  # 3 * 0.1 != 0.3 in floating point
+    c = only(ctma.Scenario.from_dict(d).realize(1.0, 0.0).modes["m"])
+    assert c.q.time == pytest.approx(0.3)
+
+
+def test_the_setting_does_not_shadow_the_public_constraint():
+    assert not hasattr(ctma.scenario, "Constraint") or ctma.scenario.Constraint is ctma.Constraint

@@ -111,7 +111,7 @@ def test_random_phase_is_averaged_over_equally_spaced_phases():
 def test_attained_bounds():
     assert theory.mode_bounds(ctma.load_scenario("fig8")) == {
         "unconstrained": "unconstrained", "equality": "speed-fixed", "inequality": "unconstrained"}
-    odd = [ctma.scenario.Constraint("slow", 0.5, 0.5), ctma.scenario.Constraint("at most", 0.0, 1.0)]
+    odd = [ctma.scenario.ConstraintSetting("slow", 0.5, 0.5), ctma.scenario.ConstraintSetting("at most", 0.0, 1.0)]
     assert [theory.attained_bound(c) for c in odd] == [None, None]
 
 
