@@ -9,7 +9,7 @@ import numpy as np
 from .problem import STATE_SIZE, Problem
 from .result import Result, Status
 from .solvers import available_solvers, get_solver
-from .tolerances import FEASIBILITY_RTOL
+from .tolerances import DIVERGED_RANGE_FACTOR, FEASIBILITY_RTOL
 
 __all__ = ["solve", "available_solvers", "FEASIBILITY_RTOL"]
 
@@ -58,9 +58,11 @@ def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
 
 
 def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras) -> Result:
-    """The Result, with cost and violation recomputed from the Problem (one acceptance rule for
-    every solver: ``problem.max_violation(x) <= FEASIBILITY_RTOL``, violations over each
-    constraint's scale); ``extras["violations"]`` gives each constraint's own, in its unit."""
+    """The Result, with cost and violation recomputed from the Problem, and one set of rules for
+    every solver: a success must meet ``problem.max_violation(x) <= FEASIBILITY_RTOL``
+    (violations over each constraint's scale; else INFEASIBLE) and have finite x and cost
+    (else NUMERICAL_ERROR); an estimate that ran away (:func:`diverged`) is DIVERGED whatever
+    the solver reported. ``extras["violations"]`` gives each constraint's own, in its unit."""
     x = np.array(x, dtype=float)
     extras = dict(extras)
     if np.all(np.isfinite(x)):
@@ -76,6 +78,19 @@ def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras
         status = Status.NUMERICAL_ERROR
     if status.success and not violation <= FEASIBILITY_RTOL:
         status = Status.INFEASIBLE
+    if status not in (Status.NUMERICAL_ERROR, Status.SOLVER_ERROR) and diverged(problem, x):
+        extras.setdefault("detail", f"range {_range(problem, x):.3g} L from the middle sensor")
+        status = Status.DIVERGED
     x.setflags(write=False)
     return Result(x=x, status=status, iterations=int(iterations), evaluations=int(evaluations),
                   cost=cost, max_violation=violation, solve_time=elapsed, solver=solver, extras=extras)
+
+
+def _range(problem: Problem, x) -> float:
+    return float(np.hypot(*(np.asarray(x[:2], dtype=float) - problem.sensors[0, 1])))
+
+
+def diverged(problem: Problem, x) -> bool:
+    """True when the estimate's range at t = 0 from the middle sensor exceeds
+    ``DIVERGED_RANGE_FACTOR`` times that of the Problem's initial fix (and 1 L)."""
+    return _range(problem, x) > DIVERGED_RANGE_FACTOR * max(_range(problem, problem.x0), 1.0)
