@@ -1,27 +1,32 @@
-"""Step subproblems of the SQP solvers (``sqp.py``): box QP, native cone step, cvxpy cone step.
+"""Step subproblems of the SQP solvers: the problem data, and the box QP through ``qpsolvers``.
 
 Each subproblem is posed in the normalised step variables ``w`` of :class:`StepProblem` (the
 SQP loop of ``sqp.py`` maps them back to the state step, ``g = scale * w``)::
 
-    minimize    ||A w + r||^2               linearized residuals, eq. (4.6)
-    subject to  |w_i| <= Delta              box trust region
-                lower <= a . w <= upper     linearized speed bound(s), eq. (4.8)
-                ||v + s * w_v|| <= S_hi     upper speed bound kept exact (cone step only)
+    minimize    ||A w + r||^2                        linearized residuals, eq. (4.6)
+    subject to  |w_i| <= Delta                       box trust region
+                lower_k <= a_k . w <= upper_k        linearized bounds of eq. (4.8), one row each
+                ||u_j + B_j w|| <= R_j               norm bounds kept exact (cone step only)
 
-with ``w_v = w[2:]`` the velocity part; ``a . w`` is the linearized change of speed and
-``v + s * w_v`` the velocity after the step, both in L/s. The loop hands over ``A`` as the
-4 x 4 triangle of a QR factorization and ``r`` as the residual's part in its range.
+``a_k . w`` is the linearized change of constraint k in its own unit (``a_k = grad q_k * scale``),
+and ``u_j + B_j w`` the cone's affine map ``M (x + g) - c`` after the step (``B_j = M * scale``):
+the velocity for a speed bound, ``r(t) - a_2(t)`` for a range bound. The loop hands over ``A``
+as the 4 x 4 triangle of a QR factorization and ``r`` as the residual's part in its range.
 
-Three solvers of this subproblem:
+Its solvers:
 
-- :class:`BoxQpStep` (``sqp-box``): no cone; a QP solved by any ``qpsolvers`` backend.
-- :class:`ConeStep` (``sqp-soc``): the cone kept, solved by Clarabel's native API
-  (``clarabel.DefaultSolver`` with ``ZeroConeT``, ``NonnegativeConeT``, ``SecondOrderConeT``),
-  or, with ``via="cvxpy"``, as a DPP-parametrized cvxpy problem solved by Clarabel: the same
-  step from cone data cvxpy builds itself, a cross-check of the hand-built data.
+- :class:`BoxQpStep` (``sqp-box``, here): no cone; a QP solved by any ``qpsolvers`` backend,
+  with a phase-1 linear program (scipy's HiGHS) should the rows and the box be inconsistent.
+- :class:`~.cone_step.ConeStep` (``sqp-soc``, in :mod:`.cone_step`): the cones kept, solved by
+  Clarabel's native API, or, with ``via="cvxpy"``, as a DPP-parametrized cvxpy problem solved
+  by Clarabel (a cross-check of the hand-built cone data).
 
-Every step reports the speed-bound multipliers in units of the subproblem objective per L/s:
-the loop sizes the penalty of its merit function and the bound's curvature term with them.
+Rows are handed to every backend divided by their length (:meth:`StepProblem.linear_rows`): a
+row's entries are ``grad q * scale`` and may be 1e-11 or 1e3 depending on the functional's
+unit, and the backends' absolute tolerances then mean the same thing for every row. Every step
+reports one signed multiplier per row and one (``>= 0``) per cone, in units of the subproblem
+objective per unit of the constraint: the loop sizes its merit penalties and the curvature
+term with them.
 """
 
 from __future__ import annotations
@@ -30,8 +35,8 @@ import dataclasses
 import os
 import sys
 import warnings
-from dataclasses import dataclass
-from functools import lru_cache
+from dataclasses import dataclass, field
+from functools import cached_property, lru_cache
 
 import numpy as np
 from scipy import sparse
@@ -64,11 +69,29 @@ QP_OPTIONS: dict[str, dict] = {
 # Options of the retry with the backend's defaults (OSQP's polish prints, so stays off).
 QP_FALLBACK: dict[str, dict] = {"osqp": {"polish": False}}
 
-# Stopping tolerances of the cone step's Clarabel solves, native and through cvxpy alike: tight
-# first (an interior point stops ~tol * cond away from the solution of an inactive bound), and
-# looser ones if Clarabel cannot make progress there (a cone whose step part is 1e-9 of its
-# constant part, near convergence). The loop's acceptance test guards a looser step.
-CLARABEL_TOLERANCES = (1e-12, 1e-10, 1e-8)
+
+@dataclass(frozen=True, eq=False)
+class Cone:
+    """``||center + matrix @ w|| <= radius``: a norm bound kept exact (a second-order cone).
+
+    ``center`` is ``u = M x - c`` at the iterate, ``matrix`` ``B = M * scale`` (2 x 4), both in
+    the functional's unit; ``scale`` is the constraint's feasibility scale (the unit in which a
+    restoration relaxes it); ``index`` its position in ``problem.bounds``.
+    """
+
+    center: np.ndarray
+    matrix: np.ndarray
+    radius: float
+    scale: float = 1.0
+    index: int = 0
+    label: str = ""
+
+    def value(self, w: np.ndarray) -> float:
+        return float(np.linalg.norm(self.center + self.matrix @ w))
+
+
+def _no_rows() -> np.ndarray:
+    return np.zeros((0, 4))
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,43 +100,67 @@ class StepProblem:
 
     Parameters
     ----------
-    jac : (m, 4) scaled Jacobian ``A``.
+    jac : (m, 4) scaled Jacobian ``A`` (the QR triangle).
     res : (m,) scaled residuals ``r``.
     radius : box trust radius ``Delta`` on every ``|w_i|``.
-    row : (4,) gradient ``a`` of the linearized speed in ``w``, or ``None`` (no linear bound).
-    lower, upper : bounds on ``a . w`` (L/s); ``-inf`` / ``inf`` when absent; equal for an
-        equality.
-    velocity : (2,) current velocity ``v`` (L/s).
-    velocity_scale : (2,) ``s``: the velocity step is ``s * w[2:]``.
-    cone_radius : ``S_hi`` of the exact upper bound, or ``None`` (no cone).
+    rows : (k, 4) gradients ``a_k`` of the linearized bounds in ``w``.
+    lower, upper : (k,) bounds on ``a_k . w`` in each constraint's unit; ``-inf`` / ``inf`` when
+        absent; equal for an equality.
+    scales : (k,) each row's feasibility scale (restoration relaxes row k by ``t * scales[k]``).
+    index, labels : each row's position in ``problem.bounds`` and its label.
+    cones : the exact norm bounds (:class:`Cone`), ``sqp-soc`` only.
     """
 
     jac: np.ndarray
     res: np.ndarray
     radius: float
-    row: np.ndarray | None = None
-    lower: float = -np.inf
-    upper: float = np.inf
-    velocity: np.ndarray | None = None
-    velocity_scale: np.ndarray | None = None
-    cone_radius: float | None = None
+    rows: np.ndarray = field(default_factory=_no_rows)
+    lower: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    upper: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    scales: np.ndarray | None = None
+    index: tuple[int, ...] = ()
+    labels: tuple[str, ...] = ()
+    cones: tuple[Cone, ...] = ()
+
+    def __post_init__(self):
+        # Hand-built subproblems (tests) may give lists; the loop gives arrays of the right shape.
+        rows = self.rows
+        if not (isinstance(rows, np.ndarray) and rows.ndim == 2):
+            rows = np.asarray(rows, dtype=float).reshape(-1, 4)
+            object.__setattr__(self, "rows", rows)
+        k = rows.shape[0]
+        for name in ("lower", "upper"):
+            value = getattr(self, name)
+            if not (isinstance(value, np.ndarray) and value.shape == (k,)):
+                object.__setattr__(self, name, np.asarray(value, dtype=float).reshape(k))
+        scales = self.scales
+        if not (isinstance(scales, np.ndarray) and scales.shape == (k,)):
+            scales = np.ones(k) if scales is None else np.asarray(scales, dtype=float).reshape(k)
+            object.__setattr__(self, "scales", scales)
+        if len(self.index) != k:
+            object.__setattr__(self, "index", tuple(range(k)))
+        if len(self.labels) != k:
+            object.__setattr__(self, "labels", tuple(f"row {i}" for i in range(k)))
 
     @property
-    def is_equality(self) -> bool:
-        return self.row is not None and self.lower == self.upper
+    def row_count(self) -> int:
+        return self.rows.shape[0]
+
+    @property
+    def equalities(self) -> np.ndarray:
+        """Boolean mask of the rows that are equalities."""
+        return self.lower == self.upper
 
     def admits(self, w: np.ndarray, rtol: float = 1e-12) -> bool:
         """True when ``w`` meets every constraint, each to ``rtol`` of its own scale."""
         if np.max(np.abs(w)) > self.radius * (1.0 + rtol):
             return False
-        if self.row is not None:
-            change, slack = float(self.row @ w), rtol * (self.radius * float(np.sum(np.abs(self.row))))
-            if not self.lower - slack <= change <= self.upper + slack:
+        if self.row_count:
+            change = self.rows @ w
+            slack = rtol * self.radius * np.sum(np.abs(self.rows), axis=1)
+            if np.any(change < self.lower - slack) or np.any(change > self.upper + slack):
                 return False
-        if self.cone_radius is not None:
-            speed = float(np.linalg.norm(self.velocity + self.velocity_scale * w[2:]))
-            return speed <= self.cone_radius * (1.0 + rtol)
-        return True
+        return all(cone.value(w) <= cone.radius * (1.0 + rtol) for cone in self.cones)
 
     def quadratic_form(self) -> tuple[np.ndarray, np.ndarray]:
         """``P = 2 A^T A`` and ``q = 2 A^T r``: the objective ``w^T P w / 2 + q^T w`` differs from
@@ -121,54 +168,90 @@ class StepProblem:
         hessian = 2.0 * self.jac.T @ self.jac
         return 0.5 * (hessian + hessian.T), 2.0 * self.jac.T @ self.res
 
-    def linear_rows(self) -> tuple[np.ndarray, float | None, list[tuple[float, float]], float]:
-        """The speed row divided by its length ``n``: the unit row ``e``, the right-hand side of
-        ``e . w = rhs`` (``None`` unless an equality), the inequalities ``[(sign, h)]`` meaning
-        ``sign * e . w <= h``, and ``n`` (a divided row's multiplier over ``n`` is per L/s)."""
-        if self.row is None:
-            return np.zeros(4), None, [], 1.0
-        norm = float(np.linalg.norm(self.row))
-        unit = self.row / norm
-        if self.is_equality:
-            return unit, self.lower / norm, [], norm
-        rows = []
-        if np.isfinite(self.upper):
-            rows.append((1.0, self.upper / norm))
-        if np.isfinite(self.lower):
-            rows.append((-1.0, -self.lower / norm))
-        return unit, None, rows, norm
+    @cached_property
+    def rows_for_backends(self) -> "LinearRows":
+        """:meth:`linear_rows`, computed once."""
+        return self.linear_rows()
 
-    def row_multiplier(self, equality_dual, inequality_duals) -> float:
-        """Signed multiplier of ``a . w`` (per L/s) from the duals of :meth:`linear_rows`' rows."""
-        _, rhs, inequalities, norm = self.linear_rows()
-        if rhs is not None:
-            return float(np.ravel(equality_dual)[0]) / norm
-        duals = np.ravel(inequality_duals)[:len(inequalities)] if inequalities else np.zeros(0)
-        return float(sum(sign * z for (sign, _), z in zip(inequalities, duals))) / norm
+    def linear_rows(self) -> "LinearRows":
+        """The rows divided by their lengths, as equalities and one-sided inequalities."""
+        k_rows = self.row_count
+        if not k_rows:
+            return LinearRows(units=_no_rows(), norms=np.zeros(0), eq=[], eq_rhs=np.zeros(0), ineq=[])
+        norms = np.sqrt(np.einsum("ij,ij->i", self.rows, self.rows))
+        units = self.rows / norms[:, None]
+        eq, eq_rhs, ineq = [], [], []
+        for k, (lo, hi, n) in enumerate(zip(self.lower.tolist(), self.upper.tolist(), norms.tolist())):
+            if lo == hi:
+                eq.append(k)
+                eq_rhs.append(lo / n)
+                continue
+            if hi != np.inf:
+                ineq.append((k, 1.0, hi / n))
+            if lo != -np.inf:
+                ineq.append((k, -1.0, -lo / n))
+        return LinearRows(units=units, norms=norms, eq=eq, eq_rhs=np.array(eq_rhs), ineq=ineq)
+
+
+@dataclass(frozen=True, eq=False)
+class LinearRows:
+    """The rows of a :class:`StepProblem` as a backend takes them: unit rows ``e_k = a_k / n_k``;
+    equalities ``e_k . w = eq_rhs`` for ``k in eq``; inequalities ``sign * e_k . w <= h`` for
+    ``(k, sign, h) in ineq``. A unit row's multiplier over ``n_k`` is per unit of constraint k."""
+
+    units: np.ndarray
+    norms: np.ndarray
+    eq: list[int]
+    eq_rhs: np.ndarray
+    ineq: list[tuple[int, float, float]]
+
+    @property
+    def eq_matrix(self) -> np.ndarray:
+        return self.units[self.eq] if self.eq else _no_rows()
+
+    @property
+    def ineq_matrix(self) -> np.ndarray:
+        return np.array([sign * self.units[k] for k, sign, _ in self.ineq]) if self.ineq else _no_rows()
+
+    @property
+    def ineq_rhs(self) -> np.ndarray:
+        return np.array([h for _, _, h in self.ineq])
+
+    def multipliers(self, equality_duals, inequality_duals) -> np.ndarray:
+        """Signed multiplier of each ``a_k . w`` (per unit of constraint k) from the duals of the
+        equality and inequality rows (qpsolvers' and Clarabel's sign convention)."""
+        out = np.zeros(self.norms.size)
+        y = np.ravel(equality_duals) if self.eq else ()
+        for k, dual in zip(self.eq, y):
+            out[k] += float(dual)
+        z = np.ravel(inequality_duals) if self.ineq else ()
+        for (k, sign, _), dual in zip(self.ineq, z):
+            out[k] += sign * float(dual)
+        return out / np.where(self.norms > 0.0, self.norms, 1.0)
 
 
 @dataclass(frozen=True, eq=False)
 class Step:
     """A solved (or failed) subproblem.
 
-    Multipliers are in units of the subproblem objective per L/s, with the sign convention of
-    qpsolvers and Clarabel (stationarity ``P w + q + lambda a + ... = 0``): ``row_multiplier``
-    is that of the linearized speed ``a . w`` (positive when the objective would have the
-    speed higher, as at an active upper bound), ``cone_multiplier`` (>= 0) that of the exact
-    upper bound. ``infeasible`` is set when the backend proved the subproblem infeasible;
+    Multipliers are in units of the subproblem objective per unit of each constraint, with the
+    sign convention of qpsolvers and Clarabel (stationarity ``P w + q + sum_k lambda_k a_k +
+    ... = 0``): ``row_multipliers[k]`` is that of row k (positive when the objective would have
+    the constraint higher, as at an active upper bound), ``cone_multipliers[j]`` (>= 0) that of
+    cone j. ``infeasible`` is set when the backend proved the subproblem infeasible;
     ``iterations`` is the backend's iteration count where it reports one.
     """
 
     w: np.ndarray | None
     solved: bool
-    row_multiplier: float = 0.0
-    cone_multiplier: float = 0.0
+    row_multipliers: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    cone_multipliers: np.ndarray = field(default_factory=lambda: np.zeros(0))
     iterations: int | None = None
     infeasible: bool = False
     detail: str = ""
 
 
-def _first_solved(attempt, rungs: int) -> Step:
+def first_solved(attempt, rungs: int) -> Step:
     """``attempt(0)``, ``attempt(1)``, ... until one solves or proves infeasibility; the step
     carries the iterations of every attempt (``None`` if the backend reports none)."""
     iterations = 0
@@ -180,11 +263,11 @@ def _first_solved(attempt, rungs: int) -> Step:
     return dataclasses.replace(step, iterations=iterations)
 
 
-def _failed(detail: str, infeasible: bool = False, iterations: int | None = None) -> Step:
+def failed(detail: str, infeasible: bool = False, iterations: int | None = None) -> Step:
     return Step(w=None, solved=False, infeasible=infeasible, iterations=iterations, detail=detail)
 
 
-def _finite_step(w) -> np.ndarray | None:
+def finite_step(w) -> np.ndarray | None:
     w = None if w is None else np.asarray(w, dtype=float).ravel()
     return w if w is not None and w.size == 4 and np.all(np.isfinite(w)) else None
 
@@ -206,7 +289,6 @@ def _print_highs_banner_to_nowhere() -> None:
         os.close(saved)
 
 
-# -- box QP through qpsolvers ---------------------------------------------------------------------
 def _qp_iterations(extras: dict) -> int | None:
     """Iteration count from ``qpsolvers.Solution.extras``, for the backends that report one."""
     if "iterations" in extras:  # quadprog: (iterations, constraints dropped)
@@ -230,7 +312,7 @@ class BoxQpStep:
     qp_options : backend options, merged over :data:`QP_OPTIONS`.
     """
 
-    exact_upper = False
+    exact_norms = False  # every bound is linearized
 
     def __init__(self, qp_solver: str | None = None, qp_options: dict | None = None):
         import qpsolvers
@@ -254,27 +336,29 @@ class BoxQpStep:
 
     def solve(self, sub: StepProblem) -> Step:
         """Solve with the tight :data:`QP_OPTIONS`, else with the backend's defaults."""
-        qp = self.qp_problem(sub)
-        return _first_solved(lambda rung: self.solve_qp(sub, qp, rung), len(self.options))
+        if sub.cones:
+            raise ValueError("the box QP step takes no cones")
+        rows = sub.rows_for_backends
+        qp = self.qp_problem(sub, rows)
+        return first_solved(lambda rung: self.solve_qp(rows, qp, rung), len(self.options))
 
-    def qp_problem(self, sub: StepProblem):
-        """The subproblem as a ``qpsolvers.Problem``: box as bounds, speed row(s) as rows."""
+    def qp_problem(self, sub: StepProblem, rows: LinearRows | None = None):
+        """The subproblem as a ``qpsolvers.Problem``: box as bounds, unit rows as rows."""
         import qpsolvers
 
+        rows = sub.linear_rows() if rows is None else rows
         hessian, gradient = sub.quadratic_form()
-        unit, rhs, inequalities, _ = sub.linear_rows()
         eq_a = eq_b = ineq_g = ineq_h = None
-        if rhs is not None:
-            eq_a, eq_b = unit[None, :], np.array([rhs])
-        if inequalities:
-            ineq_g = np.array([sign * unit for sign, _ in inequalities])
-            ineq_h = np.array([h for _, h in inequalities])
+        if rows.eq:
+            eq_a, eq_b = rows.eq_matrix, rows.eq_rhs
+        if rows.ineq:
+            ineq_g, ineq_h = rows.ineq_matrix, rows.ineq_rhs
         if self.sparse:
             hessian, eq_a, ineq_g = (None if m is None else sparse.csc_matrix(m) for m in (hessian, eq_a, ineq_g))
         bound = np.full(4, sub.radius)
         return qpsolvers.Problem(hessian, gradient, ineq_g, ineq_h, eq_a, eq_b, -bound, bound)
 
-    def solve_qp(self, sub: StepProblem, qp, rung: int = 0) -> Step:
+    def solve_qp(self, rows: LinearRows, qp, rung: int = 0) -> Step:
         import qpsolvers
 
         try:
@@ -282,225 +366,28 @@ class BoxQpStep:
                 warnings.simplefilter("ignore")
                 solution = qpsolvers.solve_problem(qp, solver=self.qp_solver, **self.options[rung])
         except Exception as exc:  # a backend refusing the problem is a failed step, not a crash
-            return _failed(f"{self.qp_solver}: {type(exc).__name__}: {exc}")
+            return failed(f"{self.qp_solver}: {type(exc).__name__}: {exc}")
         iterations = _qp_iterations(solution.extras or {})
-        w = _finite_step(solution.x)
+        w = finite_step(solution.x)
         if not solution.found or w is None:
-            return _failed(f"{self.qp_solver} found no solution", iterations=iterations)
-        return Step(w=w, solved=True, row_multiplier=sub.row_multiplier(solution.y, solution.z),
+            return failed(f"{self.qp_solver} found no solution", iterations=iterations)
+        return Step(w=w, solved=True, row_multipliers=rows.multipliers(solution.y, solution.z),
                     iterations=iterations)
 
-
-# -- cone step: Clarabel native -------------------------------------------------------------------
-def _cone_block(sub: StepProblem, radius_slack: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of ``A w + s = b, s in SOC(3)`` for ``||v + s*w_v|| <= S_hi``, divided by ``S_hi``:
-    ``s = [1, (v + s*w_v)/S_hi]``. With ``radius_slack`` a fifth column carries ``t`` in
-    ``||v + s*w_v|| <= S_hi + t`` (the restoration problem; no division)."""
-    hi = sub.cone_radius
-    block = np.zeros((3, 5 if radius_slack else 4))
-    block[1, 2], block[2, 3] = -sub.velocity_scale
-    rhs = np.concatenate([[hi], sub.velocity])
-    if radius_slack:
-        block[0, 4] = -1.0
-        return block, rhs
-    return block / hi, rhs / hi
-
-
-def _clarabel_options(tol: float, overrides: dict | None) -> dict:
-    return {"tol_gap_abs": tol, "tol_gap_rel": tol, "tol_feas": tol, **(overrides or {})}
-
-
-def _clarabel_settings(options: dict):
-    import clarabel
-
-    settings = clarabel.DefaultSettings()
-    settings.verbose = False
-    for key, value in options.items():
-        setattr(settings, key, value)
-    return settings
-
-
-def _clarabel_solve(hessian, gradient, blocks, settings):
-    """Stack ``blocks`` [(cone, rows, rhs)] in Clarabel's order and solve; P upper-triangular CSC."""
-    import clarabel
-
-    rows = np.vstack([r for _, r, _ in blocks])
-    rhs = np.concatenate([b for _, _, b in blocks])
-    cones = [cone for cone, _, _ in blocks]
-    solver = clarabel.DefaultSolver(sparse.triu(sparse.csc_matrix(hessian), format="csc"), gradient,
-                                    sparse.csc_matrix(rows), rhs, cones, settings)
-    return solver.solve()
-
-
-_INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible")
-
-
-class ConeStep:
-    """The ``sqp-soc`` step: the upper speed bound kept exact as a second-order cone.
-
-    Parameters
-    ----------
-    via : ``"native"`` (Clarabel's own API, cone data built here) or ``"cvxpy"`` (the same
-        step as a DPP-parametrized cvxpy problem, solved by Clarabel).
-    qp_options : Clarabel settings (``tol_gap_abs`` ...), applied over each of the
-        :data:`CLARABEL_TOLERANCES` tried in turn.
-    """
-
-    exact_upper = True
-
-    def __init__(self, via: str = "native", qp_options: dict | None = None):
-        import clarabel  # noqa: F401 (fail here, with the registry's hint, if missing)
-
-        if via not in ("native", "cvxpy"):
-            raise ValueError(f"via must be 'native' or 'cvxpy', got {via!r}")
-        if via == "cvxpy":
-            import cvxpy  # noqa: F401
-        self.via = via
-        self.name = "clarabel" if via == "native" else "clarabel (cvxpy)"
-        self.options = [_clarabel_options(tol, qp_options) for tol in CLARABEL_TOLERANCES]
-        self.settings = [_clarabel_settings(options) for options in self.options]
-
-    def solve(self, sub: StepProblem) -> Step:
-        """Solve at the tightest of :data:`CLARABEL_TOLERANCES` Clarabel can meet."""
-        solve = self.solve_native if self.via == "native" else self.solve_cvxpy
-        return _first_solved(lambda rung: solve(sub, rung), len(self.options))
-
-    def solve_native(self, sub: StepProblem, rung: int = 0) -> Step:
-        """Clarabel native, ``A x + s = b`` with ``s`` in zero, nonnegative and SOC cones in that
-        order, over ``x = [w, t]``: ``t = R w + Q^T r`` (zero cone, with ``A = Q R``) carries the
-        objective ``||t||^2`` (P = 2 I on t), then the equality speed row; the box rows and the
-        inequality speed rows; the speed cone. Lifting the residual this way leaves the
-        interior-point iteration the conditioning of ``R``, not that of ``R^T R``."""
-        import clarabel
-
-        factor, projected = np.linalg.qr(sub.jac)
-        factor, projected = projected, factor.T @ sub.res  # R (4, 4) and Q^T r
-        unit, rhs, inequalities, _ = sub.linear_rows()
-        lift = lambda rows: np.hstack([rows, np.zeros((rows.shape[0], 4))])  # noqa: E731
-        zero_rows = [np.hstack([factor, -np.eye(4)])]
-        zero_rhs = [-projected]
-        if rhs is not None:
-            zero_rows.append(lift(unit[None, :]))
-            zero_rhs.append([rhs])
-        box = np.vstack([np.eye(4), -np.eye(4)] + [sign * unit[None, :] for sign, _ in inequalities])
-        box_rhs = np.concatenate([np.full(8, sub.radius), [h for _, h in inequalities]])
-        blocks = [(clarabel.ZeroConeT(sum(len(b) for b in zero_rhs)), np.vstack(zero_rows), np.concatenate(zero_rhs)),
-                  (clarabel.NonnegativeConeT(box.shape[0]), lift(box), box_rhs)]
-        if sub.cone_radius is not None:
-            cone_rows, cone_rhs = _cone_block(sub)
-            blocks.append((clarabel.SecondOrderConeT(3), lift(cone_rows), cone_rhs))
-        hessian = np.diag(np.r_[np.zeros(4), np.full(4, 2.0)])
-        try:
-            result = _clarabel_solve(hessian, np.zeros(8), blocks, self.settings[rung])
-        except BaseException as exc:  # Clarabel raises a pyo3 PanicException on bad data
-            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
-                raise
-            return _failed(f"clarabel: {type(exc).__name__}: {exc}")
-        status = str(result.status)
-        if status in _INFEASIBLE:
-            return _failed(f"clarabel: {status}", infeasible=True, iterations=result.iterations)
-        w = _finite_step(np.asarray(result.x)[:4])
-        if status != "Solved" or w is None:
-            return _failed(f"clarabel: {status}", iterations=result.iterations)
-        z = np.asarray(result.z)
-        row = sub.row_multiplier(z[4:5], z[zero_rows[0].shape[0] + (rhs is not None) + 8:][:len(inequalities)])
-        # z_0 of the cone is the multiplier of ||v + s*w_v|| / S_hi <= 1.
-        cone = float(z[-3]) / sub.cone_radius if sub.cone_radius is not None else 0.0
-        return Step(w=w, solved=True, row_multiplier=row, cone_multiplier=cone, iterations=int(result.iterations))
-
-    def solve_cvxpy(self, sub: StepProblem, rung: int = 0) -> Step:
-        """The same subproblem as a DPP-parametrized cvxpy problem (one per shape, reused)."""
-        import cvxpy as cp
-
-        # The speed row divided by its length, as natively (Clarabel's equilibration cannot
-        # rescale a row of 1e-11); the cone is left in L/s, a check of the native division.
-        unit, rhs, inequalities, norm = sub.linear_rows()
-        sides = {"upper" if sign > 0 else "lower": sign * h for sign, h in inequalities}
-        kind = (sub.row is not None, rhs is not None, "lower" in sides, "upper" in sides, sub.cone_radius is not None)
-        problem, w_var, params, speed_constraints = _cvxpy_template(sub.jac.shape[0], kind)
-        params["jac"].value, params["res"].value, params["radius"].value = sub.jac, sub.res, sub.radius
-        if sub.row is not None:
-            params["row"].value = unit
-            for side, value in ({"lower": rhs} if rhs is not None else sides).items():
-                params[side].value = value
-        if sub.cone_radius is not None:
-            params["velocity"].value = sub.velocity
-            params["velocity_scale"].value = sub.velocity_scale
-            params["cone_radius"].value = sub.cone_radius
-        try:
-            with warnings.catch_warnings():  # "Solution may be inaccurate": the status says so
-                warnings.simplefilter("ignore")
-                problem.solve(solver=cp.CLARABEL, **self.options[rung])
-        except cp.error.SolverError as exc:
-            return _failed(f"cvxpy/clarabel: {exc}")
-        iterations = problem.solver_stats.num_iters if problem.solver_stats else None
-        if problem.status in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-            return _failed(f"cvxpy/clarabel: {problem.status}", infeasible=True, iterations=iterations)
-        w = _finite_step(w_var.value)
-        if problem.status != cp.OPTIMAL or w is None:
-            return _failed(f"cvxpy/clarabel: {problem.status}", iterations=iterations)
-        # cvxpy's duals: >= 0 for "<=" and ">=" alike, and for "==" the sign of the native one.
-        row = 0.0
-        for name, constraint in speed_constraints.items():
-            dual = float(np.ravel(constraint.dual_value)[0])
-            row += {"equality": dual, "upper": dual, "lower": -dual}.get(name, 0.0) / norm
-        cone = float(np.ravel(speed_constraints["cone"].dual_value)[0]) if "cone" in speed_constraints else 0.0
-        return Step(w=w, solved=True, row_multiplier=row, cone_multiplier=cone, iterations=iterations)
-
     def least_violation(self, sub: StepProblem) -> float | None:
-        """Restoration (phase 1): the least ``t >= 0`` with which the subproblem's speed bounds,
-        each relaxed by ``t`` L/s, meet the box; a linear cone program for Clarabel native
-        (``None`` if Clarabel does not solve it)."""
-        import clarabel
+        """Restoration (phase 1): the least ``t >= 0`` with which the rows, each relaxed by
+        ``t`` times its feasibility scale, meet the box; a linear program for scipy's HiGHS
+        (``None`` if it does not solve it)."""
+        from scipy.optimize import linprog
 
-        blocks = []
-        rows = [np.concatenate([np.eye(4), np.zeros((4, 1))], axis=1),
-                np.concatenate([-np.eye(4), np.zeros((4, 1))], axis=1), -np.eye(5)[4:]]
-        rhs = [np.full(4, sub.radius), np.full(4, sub.radius), [0.0]]
-        if sub.row is not None:  # lower - t <= a.w <= upper + t
-            for sign, bound in ((1.0, sub.upper), (-1.0, -sub.lower)):
-                if np.isfinite(bound):
-                    rows.append(np.concatenate([sign * sub.row, [-1.0]])[None, :])
-                    rhs.append([bound])
-        blocks.append((clarabel.NonnegativeConeT(sum(len(r) for r in rhs)), np.vstack(rows), np.concatenate(rhs)))
-        if sub.cone_radius is not None:
-            blocks.append((clarabel.SecondOrderConeT(3), *_cone_block(sub, radius_slack=True)))
-        result = _clarabel_solve(np.zeros((5, 5)), np.eye(5)[4], blocks, self.settings[-1])
-        return max(float(result.x[4]), 0.0) if str(result.status) == "Solved" else None
-
-
-@lru_cache(maxsize=64)
-def _cvxpy_template(rows: int, kind: tuple[bool, bool, bool, bool, bool]):
-    """A DPP cvxpy problem for subproblems with ``rows`` residuals and constraint ``kind`` =
-    (has row, equality, finite lower, finite upper, cone); built once and reused."""
-    import cvxpy as cp
-
-    has_row, equality, lower, upper, cone = kind
-    w = cp.Variable(4, name="w")
-    params = {"jac": cp.Parameter((rows, 4), name="jac"), "res": cp.Parameter(rows, name="res"),
-              "radius": cp.Parameter(nonneg=True, name="radius")}
-    constraints = [w <= params["radius"], -w <= params["radius"]]
-    speed = {}
-    if has_row:
-        params["row"] = row = cp.Parameter(4, name="row")
-        if equality:
-            params["lower"] = cp.Parameter(name="lower")
-            speed["equality"] = row @ w == params["lower"]
-        else:
-            if lower:
-                params["lower"] = cp.Parameter(name="lower")
-                speed["lower"] = row @ w >= params["lower"]
-            if upper:
-                params["upper"] = cp.Parameter(name="upper")
-                speed["upper"] = row @ w <= params["upper"]
-    if cone:
-        params["velocity"] = cp.Parameter(2, name="velocity")
-        params["velocity_scale"] = cp.Parameter(2, name="velocity_scale")
-        params["cone_radius"] = cp.Parameter(nonneg=True, name="cone_radius")
-        velocity_after = params["velocity"] + cp.multiply(params["velocity_scale"], w[2:])
-        speed["cone"] = cp.norm(velocity_after, 2) <= params["cone_radius"]
-    problem = cp.Problem(cp.Minimize(cp.sum_squares(params["jac"] @ w + params["res"])),
-                         constraints + list(speed.values()))
-    if not problem.is_dpp():  # a template that re-canonicalizes on every solve defeats its purpose
-        raise AssertionError("cone step template is not DPP")
-    return problem, w, params, speed
+        rows = sub.linear_rows()
+        if not sub.row_count:
+            return None
+        # sign * e_k . w - t * s_k / n_k <= h, both sides of an equality.
+        a, b = [], []
+        for k, sign, h in rows.ineq + [(k, s, s * r) for k, r in zip(rows.eq, rows.eq_rhs) for s in (1.0, -1.0)]:
+            a.append(np.r_[sign * rows.units[k], -sub.scales[k] / rows.norms[k]])
+            b.append(h)
+        bounds = [(-sub.radius, sub.radius)] * 4 + [(0.0, None)]
+        result = linprog(np.eye(5)[4], A_ub=np.array(a), b_ub=np.array(b), bounds=bounds, method="highs")
+        return max(float(result.x[4]), 0.0) if result.status == 0 else None

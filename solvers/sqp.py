@@ -1,31 +1,44 @@
 """SQP solvers ``sqp-box`` and ``sqp-soc``: one trust-region SQP loop, two step solvers.
 
-The problem is eq. (4.2) with the speed bound of eq. (4.8), ``S = |v|``::
+The problem is eq. (4.2) with the general bounds of eq. (4.8), one per ``problem.bounds``::
 
-    minimize PI(x) = ||f(x)||^2   subject to   S_min <= S(x) <= S_max.
+    minimize PI(x) = ||f(x)||^2   subject to   lower_i <= q_i(x) <= upper_i,  i = 1..m.
 
 Step
     At an iterate x with residuals f and Jacobian J (eqs. 4.3, A.2-A.5) the step g minimizes
     the linearized performance index ``||J g + f||^2`` (eq. 4.6) within a box trust region
-    ``|D_i g_i| <= Delta`` subject to the speed bound: in ``sqp-box`` linearized,
-    ``S_min <= S + grad S . g <= S_max`` (``grad S = [0, 0, v/S]``), a QP solved by any
-    ``qpsolvers`` backend (``qp_solver=``); in ``sqp-soc`` the upper bound kept exact as the
-    second-order cone ``||v + g_v|| <= S_max`` and the lower one as the half-plane
-    ``v_hat . (v + g_v) >= S_min`` (an inner approximation of ``|v + g_v| >= S_min``), solved by
-    Clarabel (``via="native"`` or ``"cvxpy"``). An equality ``S_min = S_max`` is linearized in
-    both. A lower bound ``S_min = 0`` holds for every state and is left out, and so is a
-    bound no step in the box can reach. The subproblems are in :mod:`.qp_steps`; they get
-    the least-squares data reduced by QR (``||A u + f||^2 = ||R u + Q^T f||^2 + const``), the
-    4 x 4 triangle and the part of the residual a step can change.
+    ``|D_i g_i| <= Delta`` subject to the bounds. In ``sqp-box`` every bound is linearized,
+    ``lower_i - q_i(x) <= grad q_i . g <= upper_i - q_i(x)`` (one row; an equality when
+    ``lower_i == upper_i``), a QP solved by any ``qpsolvers`` backend (``qp_solver=``). In
+    ``sqp-soc`` every bound that is a second-order cone stays exact: a norm functional (speed
+    ``|v|``, ``range_at(t) = |r(0) + t v - a_2(t)|``) with a finite upper bound that is not an
+    equality gives ``||M (x + g) - c|| <= upper`` (M, c of the functional; for a range M = [I tI]
+    mixes position and velocity, so the cone is over all four step components); everything
+    else (norms' lower bounds, equalities, angles, linear functionals, user functionals) is
+    linearized as in ``sqp-box``, solved by Clarabel (``via="native"`` or ``"cvxpy"``). For
+    speed the linearized lower bound ``v_hat . (v + g_v) >= S_min`` is the half-plane inner to
+    ``|v + g_v| >= S_min``. A norm's lower bound ``<= 0`` holds for every state and is left
+    out, and so is any bound no step in the box can reach (a row) or leave (a cone). Angular
+    bounds (course, bearing) come unwrapped about their arc's centre, and ``q_i`` is the branch
+    value there, so their row is linear in it even for an arc across north. The subproblem is
+    built by :mod:`.sqp_model` from the least-squares data reduced by QR (``||A u + f||^2 =
+    ||R u + Q^T f||^2 + const``: the 4 x 4 triangle and the part of the residual a step can
+    change); its solvers are in :mod:`.qp_steps` (box QP) and :mod:`.cone_step` (cones).
 
-Curvature of a linearized bound
-    The Gauss-Newton model ignores the curvature of the speed circle, and SQP on a linearized
-    equality then converges only linearly (a factor 4 per step on fig6). When the last step's
-    multiplier ``lambda`` of the linearized bound is positive (the data pull the speed up
-    against an upper bound or an equality), the model gets the Lagrangian's curvature term
-    ``(lambda / 2) g^T (d2 S) g``, ``d2 S = (I - v_hat v_hat^T) / S``, as two more
-    least-squares rows. A negative ``lambda`` (a lower bound holding the speed up) would make
-    the term concave; it is left out, and such a bound converges linearly.
+Curvature of the linearized bounds
+    The Gauss-Newton model ignores the bounds' curvature, and SQP on a linearized curved
+    equality then converges only linearly (a factor 4 per step on fig6). From the last step's
+    signed multipliers ``mu_i`` of the linearized rows (``L = PI + sum_i mu_i q_i``; ``mu_i >
+    0`` where the data pull ``q_i`` up against an upper bound or an equality) the model gets
+    the Lagrangian's curvature term ``(1/2) g^T M_+ g`` as least-squares rows (the subproblem
+    stays a QR problem): ``M = sum_i mu_i Hess q_i(x)`` projected onto the null space of the
+    active bounds' gradients (only that reduced Hessian matters to SQP, and an angle's
+    indefinite Hessian vanishes there), then its positive-semidefinite part ``M_+``
+    (eigen-decomposition, positive eigenvalues only; :func:`.sqp_model.curvature_rows`). For
+    one speed bound it is ``(mu / 2S) (t . g_v)^2``, t the unit tangent of v, as before. A lower
+    bound holding a norm up (``mu < 0``) makes the term concave and is left out; such a bound
+    converges linearly. A user functional without a Hessian contributes nothing. Cones carry
+    their own curvature.
 
 Scaling
     Positions (L) and velocities (L/s) differ by the window length in scale, and so do the
@@ -33,51 +46,58 @@ Scaling
     a box in ``u = D g`` with ``D_i`` the largest norm of Jacobian column i met so far
     (Moré's scaling in MINPACK): ``Delta`` is then a change of the residuals, the same for
     every component. The subproblem is posed in ``w = u / c``, ``c`` the smaller of ``Delta``
-    and ``||u_e||_inf``, ``u_e`` the Gauss-Newton step projected onto the linearized bound it
-    would cross (closed form), but no less than the step the stopping test calls negligible:
-    the subproblem's solution is then of order one whatever the residuals' scale, and the QP
-    backends' absolute tolerances mean the same thing at every iterate. The box is capped at
-    ``BOX_CAP = 1e3`` in ``w`` (interior-point backends handle a constraint 1e7 times farther
-    than the solution badly; no step that large is ever asked for).
+    and ``||u_e||_inf``, ``u_e`` the Gauss-Newton step projected onto the linearized bounds
+    (a small active-set method without the box; cones by their linearization), but no less
+    than the step the stopping test calls negligible: the subproblem's solution is then of
+    order one whatever the residuals' scale. Rows are handed to the backends divided by their
+    length, so that the backends' tolerances mean the same thing for every row. The box is
+    capped at ``BOX_CAP = 1e3`` in ``w``.
 
-Zero-velocity start
-    The initial fix has ``v = 0`` (DESIGN section 3), where ``grad S`` is undefined. There the
-    linearized bounds are left out: ``sqp-box`` takes the first step within the trust region
-    alone (as gauss-newton does), ``sqp-soc`` keeps the cone (exact at ``v = 0``) and drops the
-    half-plane. The merit model then uses the exact speed ``|g_v|`` of the trial point.
+Singular points
+    Where a functional has no gradient (``q.singular(x)``: speed and course at ``v = 0``,
+    which the initial fix always has, DESIGN section 3; range and bearing with the contact on
+    the middle sensor), that bound's row is left out of the step at that iterate; its model
+    then uses the exact value at the trial point. A cone stays (it is exact at ``u = 0``). So
+    on a speed bound ``sqp-box`` takes the first step within the trust region alone (as
+    gauss-newton does), and ``sqp-soc`` keeps the cone and drops the half-plane.
 
 Infeasible linearization
-    The box bounds how far one step can move the linearized speed (``reach = sum_i |a_i|
-    Delta_i``) or the velocity (the box corner nearest the origin). A bound the step cannot
-    meet is relaxed to ask for ``KAPPA = 0.8`` of the achievable reduction of its violation
-    (Byrd-Omojokun's fraction of the trust region): the subproblem then always has a strictly
-    feasible point and the step is a restoration step for the bound while it still minimizes
-    the residuals. Should Clarabel nevertheless prove the cone step infeasible (the half-plane,
-    cone and box together), a phase-1 problem finds the least violation ``t`` over the box and
-    the step is solved again with every bound relaxed past ``t``. A backend that fails at its
-    tight tolerances is asked again at looser ones (:mod:`.qp_steps`). Should it still fail
-    (seen only within 1e-9 of a solution that lies on the cone with a near-zero multiplier,
-    where an interior point meets its degenerate case), the step is the closed-form projected
-    Gauss-Newton step brought into the box, judged by the merit test like any other.
+    The box bounds how far one step can move a linearized value (``reach = Delta sum_j
+    |a_j|``) or a cone's map (its nearest and farthest points over the box). A bound the step
+    cannot meet is relaxed to ask for ``KAPPA = 0.8`` of the achievable reduction of its
+    violation (Byrd-Omojokun's fraction of the trust region). Should the backend nevertheless
+    prove the step infeasible (several bounds together with the box), a phase-1 problem finds
+    the least violation ``t`` (over each bound's scale) and the step is solved again with
+    every bound relaxed past ``t``. A backend that fails at its tight tolerances is asked again
+    at looser ones; should it still fail, the step is the closed-form expected step brought
+    into the box, judged by the merit test like any other.
 
 Gauss-Newton step first
     When the Gauss-Newton step meets every constraint of the subproblem it is its solution,
     and no QP is solved (as a dogleg method takes it inside its region).
 
+Multiplier shift of equalities
+    Near a solution on equalities the subproblem's gradient lies almost all in the span of the
+    equality rows and grows as ``1/c``; the residual is shifted to remove that part (a constant
+    on the equalities), and each equality's multiplier gets it back (:mod:`.sqp_model`).
+
 Merit function and acceptance
-    The l1 exact penalty ``phi(x) = PI(x) + mu * viol(x)``, ``viol = max(0, S_min - S, S -
-    S_max)`` (L/s). Its model is ``||J g + f||^2 + mu * viol_model(g)`` with the bound's model
-    in the step (linearized speed, or the exact ``|v + g_v|`` for the cone). ``mu`` never
-    decreases and is raised to twice the step's speed multiplier (converted from the QP's
-    units), and to the least value that makes the predicted reduction at least half the
-    penalty's (Nocedal & Wright eq. 18.36 with rho = 1/2), so the predicted reduction is
-    positive whenever the step reduces the model violation. A step is accepted when
-    ``rho = actual / predicted reduction of phi >= 1e-4``. A step along a linearized bound
-    leaves the speed circle by ``|g_v|^2 / 2S``, which a large ``mu`` (as a restoration phase
-    leaves it) makes the merit reject however good the step (the Maratos effect): a rejected
-    trial point that violates the bound gets the second-order correction, its velocity
-    scaled radially to the model's speed (the least correction onto it), and is accepted if
-    that passes the same test (``extras["corrections"]`` counts them).
+    The l1 exact penalty ``phi(x) = PI(x) + sum_i mu_i viol_i(x)``, ``viol_i = max(0, lower_i -
+    q_i, q_i - upper_i)`` in constraint i's unit and ``mu_i`` in PI per that unit. Its model
+    is ``||J g + f||^2 (+ the curvature rows) + sum_i mu_i viol_model_i(g)`` with each bound's
+    model in the step (linearized, or exact for a cone or a left-out bound). The penalties never
+    decrease; each is raised to twice its bound's multiplier in the step (row or cone, converted
+    from the subproblem's units), and, if the predicted reduction is less than half the
+    penalty's (Nocedal & Wright eq. 18.36 with rho = 1/2), the penalties of the bounds whose
+    model violation drops are raised together, by the same amount over each bound's scale
+    (``mu_i += t / scale_i``: one rate per unit of scaled violation), to the least values that
+    meet that test. A step is accepted when ``rho = actual / predicted reduction of phi >=
+    1e-4``. A step along a linearized curved bound leaves its surface by a second-order amount
+    (``|g_v|^2 / 2S`` for speed), which a large penalty makes the merit reject however good the
+    step (the Maratos effect): a rejected trial point that violates a linearized bound gets the
+    second-order correction of :func:`.sqp_model.second_order_correction` (for speed, its
+    velocity scaled radially to the model's speed) and is accepted if that passes the same test
+    (``extras["corrections"]`` counts them).
 
 Trust-region update
     ``rho < 0.25``: ``Delta = 0.25 ||u||_inf``; ``rho > 0.75`` with the step on the box
@@ -85,21 +105,22 @@ Trust-region update
     (MINPACK's ``factor``; ``initial_trust_radius`` itself if ``D x0 = 0``).
 
 Stopping
-    ``SUCCESS`` when the iterate meets its bounds to ``feas_rtol * S_max`` and the step is
+    ``SUCCESS`` when the iterate is feasible, ``max_i viol_i / scale_i <= feas_rtol`` (the
+    Bound's feasibility scale: S_max for speed, 1 degree for angles, ...), and the step is
     negligible, ``||D g|| <= tol * (tol + ||D x||)``, or its predicted reduction of phi is at
-    most ``tol * phi``. Checked on the closed-form projected Gauss-Newton step before the QP
-    (it is the QP's solution while the box is inactive, exactly for linearized bounds and to
-    second order for the cone: the QP is not solved where it would be at its most
-    degenerate), on the QP's step before its trial point, and after an accepted step with
-    its actual reduction. ``STALLED`` when ``Delta`` shrinks below ``1e-15 ||D x||``;
+    most ``tol * phi``. Checked on the expected step before the QP when the active-set method
+    solved it exactly (it is the QP's solution while the box is inactive, exactly for
+    linearized bounds and to second order for a cone: the QP is not solved where it would be
+    at its most degenerate), on the QP's step before its trial point, and after an accepted
+    step with its actual reduction. ``STALLED`` when ``Delta`` shrinks below ``1e-15 ||D x||``;
     ``NUMERICAL_ERROR`` on non-finite residuals, Jacobian or step, or a rank-deficient
     Jacobian; ``MAX_ITERATIONS`` otherwise.
 
 Options (both solvers)
     ``max_iterations`` (100), ``tol`` (1e-10: negligible step and relative predicted
-    reduction), ``feas_rtol`` (1e-9: bound violation of a converged iterate, of S_max; the
-    front door accepts 1e-6), ``initial_trust_radius`` (1.0, of ``||D x0||``), ``qp_options``
-    (``None``; a dict of backend options over the tight defaults of :mod:`.qp_steps`).
+    reduction), ``feas_rtol`` (1e-9: largest violation over scale of a converged iterate; the
+    front door accepts ``tolerances.FEASIBILITY_RTOL``), ``initial_trust_radius`` (1.0, of
+    ``||D x0||``), ``qp_options`` (``None``; a dict of backend options over the tight defaults).
     ``sqp-box``: ``qp_solver`` (``None``: the fastest installed by the measured ranking of
     :data:`.qp_steps.QP_PREFERENCE`, daqp first; any name in ``qpsolvers.available_solvers``).
     ``sqp-soc``: ``via`` (``"native"`` or ``"cvxpy"``).
@@ -109,8 +130,10 @@ accepted, rejected, or found negligible (which ends the solve). ``evaluations`` 
 residual evaluations (the start, each trial point and each corrected one). ``extras``:
 ``qp_solver`` (backend name), ``qp_iterations`` (total over the steps, ``None`` where the
 backend does not report them), ``qp_solves`` (Gauss-Newton steps that met the bounds need
-none), ``trust_radius`` (final ``Delta``, scaled units), ``penalty`` (final ``mu``),
-``rejected_steps``, ``restorations``, ``fallback_steps``, ``corrections`` and, if any,
+none), ``trust_radius`` (final ``Delta``, scaled units), ``penalties`` (final ``mu_i`` by
+label, PI per unit of the constraint), ``penalty`` (the largest ``mu_i * scale_i``, PI per
+unit of scaled violation), ``rejected_steps``, ``restorations``, ``fallback_steps``,
+``corrections``, ``curvature_rows`` (iterations whose model had them) and, if any,
 ``last_qp_failure``.
 """
 
@@ -125,149 +148,13 @@ import numpy as np
 from constrained_tma.result import Status
 
 from .base import Outcome, Solver
-from .qp_steps import BoxQpStep, ConeStep, Step, StepProblem
+from .cone_step import ConeStep
+from .qp_steps import BoxQpStep, Step
+from .sqp_model import (  # noqa: F401 (BOX_CAP, KAPPA, relax_step: the method's constants and API)
+    BOX_CAP, KAPPA, Linearization, linearize, model_violation, raise_penalties, relax, relax_step,
+    second_order_correction, step_multipliers)
 
-KAPPA = 0.8           # fraction of the achievable violation reduction a relaxed bound asks for
 ACCEPT = 1e-4         # least actual / predicted merit reduction of an accepted step
-BOX_CAP = 1e3         # largest box half-width in the subproblem's normalised variables
-
-
-@dataclass(frozen=True, eq=False)
-class Linearization:
-    """One iterate's step subproblem and what the loop needs to read its solution.
-
-    ``scale`` maps the subproblem's ``w`` to the state step, ``g = scale * w``; ``norm`` is the
-    subproblem's normalisation ``c`` (its objective is ``||J g + f||^2 / c^2``); ``gradient`` is
-    ``grad S`` (``None`` at ``v = 0``); ``lower_linear`` / ``upper_linear`` say which bound the
-    step linearizes (the other, if any, is modelled by the exact speed of the trial point);
-    ``curvature`` holds the rows ``C`` (in ``g``) of the bound's curvature term ``||C g||^2``;
-    ``multiplier_shift`` is what the step's row multiplier lacks (see :func:`linearize`);
-    ``expected`` is the closed-form step of :func:`_expected_step` (in ``u = D g``).
-    """
-
-    sub: StepProblem
-    scale: np.ndarray
-    norm: float
-    gradient: np.ndarray | None
-    lower_linear: bool
-    upper_linear: bool
-    curvature: np.ndarray | None = None
-    multiplier_shift: float = 0.0
-    expected: np.ndarray | None = None
-
-
-def linearize(problem, x, f, jac, diag, delta, exact_upper: bool, multiplier: float = 0.0,
-              negligible: float = 0.0) -> Linearization:
-    """Build the step subproblem at ``x`` (see the module docstring: scaling, bounds, relaxation,
-    curvature); ``multiplier`` is the last step's signed speed multiplier (PI per L/s) and
-    ``negligible`` the scaled step the stopping test calls negligible."""
-    speed = problem.speed(x)
-    moving = speed > 0.0
-    gradient = problem.speed_gradient(x) if moving else None
-    bounds = problem.speed_bounds
-    lower_linear = upper_linear = False
-    lower, upper, cone = -np.inf, np.inf, None
-    if bounds is not None:
-        lo, hi = bounds
-        equality = lo == hi
-        lower_linear = moving and (equality or lo > 0.0)
-        upper_linear = moving and (equality or not exact_upper)
-        cone = hi if exact_upper and not equality else None
-        lower = lo - speed if lower_linear else -np.inf
-        upper = hi - speed if upper_linear else np.inf
-    rows, res = jac, f
-    curvature = None
-    if upper_linear and multiplier > 0.0:
-        # (lambda / 2) g^T (d2 S) g with d2 S = (I - v_hat v_hat^T) / S on the velocity, as rows.
-        tangent = np.array([-gradient[3], gradient[2]])
-        curvature = np.zeros((2, 4))
-        curvature[:, 2:] = np.sqrt(multiplier / (2.0 * speed)) * np.outer(tangent, tangent)
-        rows, res = np.vstack([jac, curvature]), np.concatenate([f, np.zeros(2)])
-    # ||A u + f||^2 = ||R u + Q^T f||^2 + const with A = Q R: the subproblem gets the 4 x 4
-    # triangle and the residual's part in the range of A, not the part no step can change
-    # (1e7 times larger near a solution of a nonzero-residual problem, and the source of
-    # cancellation in A^T f and of a huge constant in an interior point's objective).
-    q, triangle = np.linalg.qr(rows / diag)
-    res = q.T @ res
-    # The bound's linear model in u = D g; the cone's linearization stands in for the cone here.
-    bound_row = gradient / diag if moving and bounds is not None else None
-    upper_model = hi - speed if cone is not None else upper
-    expected = _expected_step(triangle, res, bound_row, lower, upper_model)
-    norm = max(min(delta, float(np.max(np.abs(expected)))), negligible, 1e-12 * delta)
-    scale = norm / diag
-    # An interior-point backend handles a box 1e7 times its solution badly; capped, the box
-    # still lies far beyond any step the linearization asks for.
-    radius = min(delta / norm, BOX_CAP)
-    row = gradient * scale if lower_linear or upper_linear else None
-    if row is not None:
-        reach = radius * float(np.sum(np.abs(row)))  # largest |a . w| over the box
-        if lower == upper:
-            lower = upper = float(np.clip(lower, -KAPPA * reach, KAPPA * reach))
-        elif lower <= -reach and upper >= reach:
-            # No step in the box reaches the bound: left out (an interior point would be
-            # handed a constraint 1e6 times farther than its solution).
-            row, lower, upper = None, -np.inf, np.inf
-        else:
-            lower, upper = min(lower, KAPPA * reach), max(upper, -KAPPA * reach)
-    if cone is not None:
-        half_width = radius * scale[2:]
-        nearest = float(np.linalg.norm(x[2:] - np.clip(x[2:], -half_width, half_width)))
-        farthest = float(np.linalg.norm(np.abs(x[2:]) + half_width))
-        cone = None if farthest <= cone else max(cone, speed - KAPPA * (speed - nearest))
-    res = res / norm
-    shift = 0.0
-    if row is not None and lower == upper:
-        # Near a solution on an equality the objective's gradient is almost all along the row
-        # and grows as 1/c. Shifting r by R^-T e sigma removes that component from R^T r,
-        # which changes the objective by a constant on e . w = rhs and keeps the subproblem's
-        # multiplier of order one; the step's multiplier then lacks 2 sigma / |a|.
-        length = float(np.linalg.norm(row))
-        sigma = float(row @ (triangle.T @ res)) / length
-        res = res - np.linalg.solve(triangle.T, row / length) * sigma
-        shift = 2.0 * sigma / length
-    sub = StepProblem(jac=triangle, res=res, radius=radius, row=row, lower=lower, upper=upper,
-                      velocity=x[2:].copy(), velocity_scale=scale[2:], cone_radius=cone)
-    return Linearization(sub=sub, scale=scale, norm=norm, gradient=gradient, lower_linear=lower_linear,
-                         upper_linear=upper_linear, curvature=curvature, multiplier_shift=shift,
-                         expected=expected)
-
-
-def _expected_step(r, res, bound_row, lower, upper) -> np.ndarray:
-    """The Gauss-Newton step ``u`` minimizing ``||R u + res||^2``, projected onto the nearer
-    linearized bound ``bound_row . u in [lower, upper]`` if it leaves them (closed form): the
-    size the subproblem's solution is expected to have."""
-    step = -np.linalg.solve(r, res)
-    if bound_row is None:
-        return step
-    change = float(bound_row @ step)
-    target = min(max(change, lower), upper)
-    if target == change:
-        return step
-    direction = np.linalg.solve(r, np.linalg.solve(r.T, bound_row))  # (A^T A)^-1 a
-    return step + direction * (target - change) / float(bound_row @ direction)
-
-
-def relax(sub: StepProblem, least: float) -> StepProblem:
-    """``sub`` with every speed bound relaxed past the least violation ``least`` (L/s) by
-    ``1 - KAPPA`` of the remaining violation at ``w = 0``."""
-    at_zero = max(0.0, sub.lower, -sub.upper)
-    if sub.cone_radius is not None:
-        at_zero = max(at_zero, float(np.linalg.norm(sub.velocity)) - sub.cone_radius)
-    slack = least + (1.0 - KAPPA) * max(at_zero - least, 0.0) + 1e-12 * (1.0 + least)
-    cone = None if sub.cone_radius is None else sub.cone_radius + slack
-    return dataclasses.replace(sub, lower=sub.lower - slack, upper=sub.upper + slack, cone_radius=cone)
-
-
-def model_violation(problem, x, g, lin: Linearization) -> float:
-    """Speed-bound violation the step's model predicts at ``x + g`` (L/s)."""
-    if problem.speed_bounds is None:
-        return 0.0
-    lo, hi = problem.speed_bounds
-    exact = float(np.hypot(x[2] + g[2], x[3] + g[3]))
-    linear = problem.speed(x) + float(lin.gradient @ g) if lin.gradient is not None else exact
-    low = linear if lin.lower_linear else exact
-    high = linear if lin.upper_linear else exact
-    return max(0.0, lo - low, high - hi)
 
 
 class _Sqp(Solver):
@@ -302,15 +189,17 @@ class _Sqp(Solver):
     def iterate(self, problem, x0, options) -> Outcome:
         """The SQP loop of the module docstring."""
         stepper = self.stepper(options)
-        bounds = problem.speed_bounds
-        feas_tol = options["feas_rtol"] * max(bounds[1], 1e-12) if bounds else np.inf
-        tol = options["tol"]
+        bounds = problem.bounds
+        scales = np.array([b.scale for b in bounds], dtype=float)
+        feas_rtol, tol = options["feas_rtol"], options["tol"]
         x = np.array(x0, dtype=float)
         f, jac = problem.residuals_and_jacobian(x)
         evaluations, iterations = 1, 0
         diag = np.zeros(4)
         delta = None
-        mu = multiplier = 0.0
+        mu = np.zeros(len(bounds))          # merit penalties, PI per unit of each constraint
+        multipliers = np.zeros(len(bounds))  # last step's row multipliers (curvature term)
+        violation = problem.violations(x)
         tally = Tally()
         status, detail = Status.MAX_ITERATIONS, ""
 
@@ -326,18 +215,18 @@ class _Sqp(Solver):
             iterations += 1
             negligible = tol * (tol + scaled_x)
             try:
-                lin = linearize(problem, x, f, jac, diag, delta, stepper.exact_upper, multiplier, negligible)
+                lin = linearize(problem, x, f, jac, diag, delta, stepper.exact_norms, multipliers, negligible)
             except np.linalg.LinAlgError:
                 status, detail = Status.NUMERICAL_ERROR, "rank-deficient Jacobian"
                 break
             if not np.all(np.isfinite(lin.expected)):
                 status, detail = Status.NUMERICAL_ERROR, "non-finite Gauss-Newton step"
                 break
-            violation = problem.speed_violation(x)
-            feasible = violation <= feas_tol
-            if feasible and float(np.linalg.norm(lin.expected)) <= negligible:
+            tally.curvature_rows += lin.curvature is not None
+            feasible = _scaled_max(violation, scales) <= feas_rtol
+            if feasible and lin.expected_exact and float(np.linalg.norm(lin.expected)) <= negligible:
                 # The closed-form step solves the subproblem whenever the box is inactive
-                # (exactly for linearized bounds, to second order in the step for the cone):
+                # (exactly for linearized bounds, to second order in the step for a cone):
                 # negligible, it certifies convergence without a QP that would be degenerate.
                 status = Status.SUCCESS
                 break
@@ -351,13 +240,12 @@ class _Sqp(Solver):
             predicted_cost = cost - float(model_f @ model_f)
             if lin.curvature is not None:
                 predicted_cost -= float(np.sum((lin.curvature @ g) ** 2))
-            violation_drop = violation - model_violation(problem, x, g, lin)
-            multiplier = lin.norm**2 * (step.row_multiplier - lin.multiplier_shift)  # PI per L/s
-            mu = max(mu, 2.0 * abs(multiplier), 2.0 * lin.norm**2 * step.cone_multiplier)
-            if violation_drop > 0.0 and predicted_cost < 0.0:
-                mu = max(mu, -2.0 * predicted_cost / violation_drop)
-            merit = cost + mu * violation
-            predicted = predicted_cost + mu * violation_drop
+            drop = violation - model_violation(problem, x, g, lin)
+            multipliers, cone_multipliers = step_multipliers(lin, step, len(bounds))
+            mu = np.maximum(mu, 2.0 * np.maximum(np.abs(multipliers), cone_multipliers))
+            mu = raise_penalties(mu, drop, predicted_cost, scales)
+            merit = cost + float(mu @ violation)
+            predicted = predicted_cost + float(mu @ drop)
             if feasible and (predicted <= tol * merit or step_norm <= negligible):
                 status = Status.SUCCESS
                 break
@@ -365,21 +253,20 @@ class _Sqp(Solver):
             trial = Trial.at(problem, x + g, mu)
             evaluations += 1
             ratio = trial.ratio(merit, predicted)
-            if ratio < ACCEPT and trial.violation > 0.0 and lin.gradient is not None \
-                    and (lin.lower_linear or lin.upper_linear):
-                # Second-order correction (Maratos effect): a step along a linearized bound
-                # leaves the speed circle by |g_v|^2 / 2S, which a large penalty can make the
-                # merit reject however good the step. The least correction onto the model's
-                # speed scales the velocity radially.
-                target = float(np.clip(problem.speed(x) + lin.gradient @ g, *bounds))
-                corrected = Trial.at(problem, _onto_speed(trial.x, target), mu)
-                evaluations += 1
-                if corrected.ratio(merit, predicted) >= ACCEPT:
-                    tally.corrections += 1
-                    trial, ratio = corrected, corrected.ratio(merit, predicted)
+            if ratio < ACCEPT and np.any(trial.violations > 0.0):
+                # Second-order correction (Maratos effect): a step along a linearized curved
+                # bound leaves its surface by a second-order amount, which a large penalty can
+                # make the merit reject however good the step.
+                corrected_x = second_order_correction(problem, x, g, lin, trial.x, trial.violations)
+                if corrected_x is not None:
+                    corrected = Trial.at(problem, corrected_x, mu)
+                    evaluations += 1
+                    if corrected.ratio(merit, predicted) >= ACCEPT:
+                        tally.corrections += 1
+                        trial, ratio = corrected, corrected.ratio(merit, predicted)
             if ratio >= ACCEPT:
-                x, f, jac = trial.x, trial.f, trial.jac
-                if trial.violation <= feas_tol and (
+                x, f, jac, violation = trial.x, trial.f, trial.jac, trial.violations
+                if _scaled_max(violation, scales) <= feas_rtol and (
                         (merit - trial.merit <= tol * merit and ratio > 0.25)
                         or step_norm <= tol * (tol + float(np.linalg.norm(diag * x)))):
                     status = Status.SUCCESS
@@ -394,10 +281,20 @@ class _Sqp(Solver):
                 status, detail = Status.STALLED, "trust region collapsed"
                 break
 
-        extras = {"qp_solver": stepper.name, "trust_radius": delta, "penalty": mu, **tally.report()}
+        extras = {"qp_solver": stepper.name, "trust_radius": delta,
+                  "penalties": {b.label: float(m) for b, m in zip(bounds, mu)},
+                  "penalty": float(np.max(mu * scales)) if len(bounds) else 0.0, **tally.report()}
         if detail:
             extras["detail"] = detail
         return Outcome(x=x, status=status, iterations=iterations, evaluations=evaluations, extras=extras)
+
+
+def _scaled_max(violations: np.ndarray, scales: np.ndarray) -> float:
+    """``max_i viol_i / scale_i`` (0 without bounds; NaN counts as infeasible)."""
+    if violations.size == 0:
+        return 0.0
+    worst = violations / scales
+    return float(np.max(worst)) if np.all(np.isfinite(worst)) else np.inf
 
 
 @dataclass
@@ -410,6 +307,7 @@ class Tally:
     restorations: int = 0
     fallback_steps: int = 0
     corrections: int = 0
+    curvature_rows: int = 0
     last_qp_failure: str = ""
 
     def add_iterations(self, step: Step) -> None:
@@ -429,19 +327,19 @@ class Tally:
 
 @dataclass(frozen=True, eq=False)
 class Trial:
-    """A trial point with its residuals, Jacobian, speed violation and merit ``PI + mu viol``."""
+    """A trial point with its residuals, Jacobian, violations and merit ``PI + mu . viol``."""
 
     x: np.ndarray
     f: np.ndarray
     jac: np.ndarray
-    violation: float
+    violations: np.ndarray
     merit: float
 
     @classmethod
-    def at(cls, problem, x, mu: float) -> "Trial":
+    def at(cls, problem, x, mu: np.ndarray) -> "Trial":
         f, jac = problem.residuals_and_jacobian(x)
-        violation = problem.speed_violation(x)
-        return cls(x=x, f=f, jac=jac, violation=violation, merit=float(f @ f) + mu * violation)
+        violations = problem.violations(x)
+        return cls(x=x, f=f, jac=jac, violations=violations, merit=float(f @ f) + float(mu @ violations))
 
     def ratio(self, merit: float, predicted: float) -> float:
         """Actual over predicted reduction of the merit (``-inf`` if either is unusable)."""
@@ -453,19 +351,22 @@ class Trial:
 def solve_step(stepper, lin: Linearization, tally: Tally) -> tuple[Linearization, Step]:
     """The step of ``lin``'s subproblem: the Gauss-Newton step if it meets the bounds, else the
     step solver's, after a restoration if it proves the subproblem infeasible, else (if it
-    fails) the closed-form step brought into the box (see the module docstring)."""
+    fails) the expected step brought into the box (see the module docstring)."""
     gauss_newton = np.linalg.solve(lin.sub.jac, -lin.sub.res)
     if lin.sub.admits(gauss_newton):
         # It solves the subproblem (as a dogleg takes it inside its region), where an interior
         # point would only meet a bound active with a zero multiplier, its degenerate case.
-        return lin, Step(w=gauss_newton, solved=True, iterations=0)
+        return lin, Step(w=gauss_newton, solved=True, iterations=0,
+                         row_multipliers=np.zeros(lin.sub.row_count), cone_multipliers=np.zeros(len(lin.sub.cones)))
     step = stepper.solve(lin.sub)
     tally.qp_solves += 1
-    least = stepper.least_violation(lin.sub) if step.infeasible and hasattr(stepper, "least_violation") else None
+    # qpsolvers does not say why a backend found no solution: with several rows, ask phase 1.
+    suspect = step.infeasible or (not step.solved and not stepper.exact_norms and lin.sub.row_count > 1)
+    least = stepper.least_violation(lin.sub) if suspect else None
     if least is not None:
         tally.restorations += 1
         tally.add_iterations(step)
-        lin = dataclasses.replace(lin, sub=relax(lin.sub, least))
+        lin = relax(lin, least)
         step = stepper.solve(lin.sub)
         tally.qp_solves += 1
     tally.add_iterations(step)
@@ -474,19 +375,13 @@ def solve_step(stepper, lin: Linearization, tally: Tally) -> tuple[Linearization
         tally.last_qp_failure = step.detail
         expected = lin.expected / lin.norm
         largest = float(np.max(np.abs(expected)))
-        step = Step(w=expected * (min(1.0, lin.sub.radius / largest) if largest > 0.0 else 1.0), solved=True)
+        step = Step(w=expected * (min(1.0, lin.sub.radius / largest) if largest > 0.0 else 1.0), solved=True,
+                    row_multipliers=np.zeros(lin.sub.row_count), cone_multipliers=np.zeros(len(lin.sub.cones)))
     return lin, step
 
 
-def _onto_speed(x: np.ndarray, speed: float) -> np.ndarray:
-    """``x`` with its velocity scaled to ``speed`` (the nearest such state)."""
-    out = x.copy()
-    out[2:] *= speed / float(np.hypot(x[2], x[3]))
-    return out
-
-
 class SqpBox(_Sqp):
-    """``sqp-box``: linearized speed bounds and a box trust region, a QP for ``qpsolvers``."""
+    """``sqp-box``: every bound linearized, a box trust region, a QP for ``qpsolvers``."""
 
     name = "sqp-box"
     defaults = {**_Sqp.common_defaults, "qp_solver": None}  # None: the fastest installed (daqp)
@@ -496,7 +391,7 @@ class SqpBox(_Sqp):
 
 
 class SqpSoc(_Sqp):
-    """``sqp-soc``: the upper speed bound kept exact as a second-order cone (Clarabel)."""
+    """``sqp-soc``: norm upper bounds kept exact as second-order cones (Clarabel)."""
 
     name = "sqp-soc"
     defaults = {**_Sqp.common_defaults, "via": "native"}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from functools import lru_cache
 
@@ -14,13 +15,13 @@ qpsolvers = pytest.importorskip("qpsolvers", reason="sqp-box needs the optional 
 pytest.importorskip("clarabel", reason="sqp-soc needs the optional package clarabel")
 
 import constrained_tma as ctma  # noqa: E402
-from constrained_tma.solvers import qp_steps, sqp  # noqa: E402
+from constrained_tma.solvers import cone_step, qp_steps, sqp  # noqa: E402
 
 SOLVERS = ["sqp-box", "sqp-soc"]
 
 # Tolerances. Truth recovery is the catalogue's RECOVERY_RTOL (1e-6, position and velocity
 # each against its own norm).
-FEASIBILITY_RTOL = 1e-6    # of S_max, the front door's acceptance rule
+FEASIBILITY_RTOL = ctma.tolerances.FEASIBILITY_RTOL  # max violation over scale: the front door's rule
 COST_RTOL = 1e-6           # against the course-scan / least-squares reference on fig6
 STEP_RTOL = 1e-8           # native against cvxpy cone step, of max(1, |w|)
 MULTIPLIER_RTOL = 1e-6     # their bound multipliers (an interior point's duals are a
@@ -97,7 +98,7 @@ def test_fig6_feasible_and_optimal(solver, frequency, mode):
     problem = fig6(frequency).modes[mode]
     res = ctma.solve(problem, solver)
     assert res.success, res.message
-    assert res.max_violation <= FEASIBILITY_RTOL * problem.speed_bounds[1]
+    assert res.max_violation <= FEASIBILITY_RTOL
     assert res.cost == pytest.approx(fig6_reference(frequency, mode), rel=COST_RTOL)
 
 
@@ -108,7 +109,7 @@ def test_small_trust_region_restores_the_bound():
     for solver in SOLVERS:
         res = ctma.solve(problem, solver, initial_trust_radius=1e-4)
         assert res.success, res.message
-        assert res.max_violation <= FEASIBILITY_RTOL * problem.speed_bounds[1]
+        assert res.max_violation <= FEASIBILITY_RTOL
         assert res.cost == pytest.approx(fig6_reference(1.0, "equality"), rel=COST_RTOL)
 
 
@@ -135,7 +136,7 @@ def test_every_qp_backend_solves_a_constrained_case(backend):
     res = ctma.solve(problem, "sqp-box", qp_solver=backend)
     assert res.success, res.message
     assert res.extras["qp_solver"] == backend
-    assert res.max_violation <= FEASIBILITY_RTOL * problem.speed_bounds[1]
+    assert res.max_violation <= FEASIBILITY_RTOL
     assert res.cost == pytest.approx(fig6_reference(1.0, "inequality"), rel=COST_RTOL)
 
 
@@ -153,7 +154,7 @@ def constrained_subproblems() -> dict[str, qp_steps.StepProblem]:
     settings = {"cone": (case.modes["inequality"], delta), "half-plane": (case.problem.with_speed_bounds(
         5.0 * true_speed, 6.0 * true_speed), delta), "equality": (case.modes["equality"], delta),
         "relaxed-equality": (case.modes["equality"], 1e-3 * delta)}
-    return {name: sqp.linearize(problem, x, f, jac, diag, radius, exact_upper=True).sub
+    return {name: sqp.linearize(problem, x, f, jac, diag, radius, exact_norms=True).sub
             for name, (problem, radius) in settings.items()}
 
 
@@ -169,57 +170,60 @@ def subproblems():
 def test_native_and_cvxpy_cone_steps_agree(subproblems, name):
     pytest.importorskip("cvxpy")
     sub = subproblems[name]
-    assert sub.row is not None or sub.cone_radius is not None  # a constrained step
-    native = qp_steps.ConeStep("native").solve(sub)
-    via_cvxpy = qp_steps.ConeStep("cvxpy").solve(sub)
+    assert sub.row_count or sub.cones  # a constrained step
+    native = cone_step.ConeStep("native").solve(sub)
+    via_cvxpy = cone_step.ConeStep("cvxpy").solve(sub)
     assert native.solved and via_cvxpy.solved, (native.detail, via_cvxpy.detail)
     assert np.linalg.norm(native.w - via_cvxpy.w) <= STEP_RTOL * max(1.0, np.linalg.norm(native.w))
-    for a, b in ((native.row_multiplier, via_cvxpy.row_multiplier),
-                 (native.cone_multiplier, via_cvxpy.cone_multiplier)):
+    for a, b in zip(np.r_[native.row_multipliers, native.cone_multipliers],
+                    np.r_[via_cvxpy.row_multipliers, via_cvxpy.cone_multipliers]):
         assert a == pytest.approx(b, rel=MULTIPLIER_RTOL, abs=MULTIPLIER_RTOL * max(1.0, abs(a)))
 
 
 def test_steps_bind_their_bounds(subproblems):
     # Each subproblem's bound is active at its step: on the cone, on the half-plane, on the
     # (relaxed) equality, with a nonzero multiplier of the right sign.
-    steps = {name: qp_steps.ConeStep("native").solve(sub) for name, sub in subproblems.items()}
+    steps = {name: cone_step.ConeStep("native").solve(sub) for name, sub in subproblems.items()}
     cone, plane = subproblems["cone"], subproblems["half-plane"]
     w = steps["cone"].w
-    assert np.linalg.norm(cone.velocity + cone.velocity_scale * w[2:]) == pytest.approx(cone.cone_radius, rel=1e-8)
-    assert steps["cone"].cone_multiplier > 0.0
-    assert plane.row @ steps["half-plane"].w == pytest.approx(plane.lower, rel=1e-8)
-    assert steps["half-plane"].row_multiplier < 0.0  # the data pull the speed below S_min
+    (speed_cone,) = cone.cones
+    assert speed_cone.value(w) == pytest.approx(speed_cone.radius, rel=1e-8)
+    assert steps["cone"].cone_multipliers[0] > 0.0
+    assert plane.rows[0] @ steps["half-plane"].w == pytest.approx(plane.lower[0], rel=1e-8)
+    assert steps["half-plane"].row_multipliers[0] < 0.0  # the data pull the speed below S_min
     for name in ("equality", "relaxed-equality"):
         sub = subproblems[name]
-        assert sub.row @ steps[name].w == pytest.approx(sub.lower, rel=1e-8)
+        assert sub.rows[0] @ steps[name].w == pytest.approx(sub.lower[0], rel=1e-8)
     relaxed = subproblems["relaxed-equality"]  # 0.8 of what the box allows, not the bound
-    assert abs(relaxed.lower) == pytest.approx(sqp.KAPPA * relaxed.radius * np.abs(relaxed.row).sum(), rel=1e-12)
+    assert abs(relaxed.lower[0]) == pytest.approx(sqp.KAPPA * relaxed.radius * np.abs(relaxed.rows[0]).sum(),
+                                                  rel=1e-12)
 
 
 @pytest.mark.parametrize("name", ["half-plane", "equality", "relaxed-equality"])
 def test_box_qp_and_cone_steps_agree_on_linear_bounds(subproblems, name):
     # Without the cone the two step solvers pose the same QP.
-    sub = subproblems[name]
+    sub = dataclasses.replace(subproblems[name], cones=())
     box = qp_steps.BoxQpStep().solve(sub)
-    cone = qp_steps.ConeStep("native").solve(sub)
+    cone = cone_step.ConeStep("native").solve(sub)
     assert np.linalg.norm(box.w - cone.w) <= STEP_RTOL * max(1.0, np.linalg.norm(cone.w))
-    assert box.row_multiplier == pytest.approx(cone.row_multiplier, rel=MULTIPLIER_RTOL)
+    assert box.row_multipliers == pytest.approx(cone.row_multipliers, rel=MULTIPLIER_RTOL)
 
 
 def test_least_violation_of_an_infeasible_cone_step():
     # Velocity (0.02, 0), box |g_v| <= 1e-3, S_max = 0.0185 and S_min = 0.0205 along v_hat:
     # the cone needs g_x <= -1.5e-3 + t, the half-plane g_x >= 5e-4 - t; the least t is 1e-3
     # (at g_x = -5e-4, g_y = 0), and the cone alone needs t = 5e-4.
-    sub = qp_steps.StepProblem(jac=np.eye(4), res=np.zeros(4), radius=1.0, row=np.array([0.0, 0.0, 1e-3, 0.0]),
-                               lower=5e-4, velocity=np.array([0.02, 0.0]), velocity_scale=np.array([1e-3, 1e-3]),
-                               cone_radius=0.0185)
-    stepper = qp_steps.ConeStep("native")
+    # (Row and cone in L/s with scale 1: t is in L/s.)
+    cone = qp_steps.Cone(center=np.array([0.02, 0.0]), matrix=np.hstack([np.zeros((2, 2)), 1e-3 * np.eye(2)]),
+                         radius=0.0185)
+    sub = qp_steps.StepProblem(jac=np.eye(4), res=np.zeros(4), radius=1.0, rows=[[0.0, 0.0, 1e-3, 0.0]],
+                               lower=[5e-4], upper=[np.inf], cones=(cone,))
+    stepper = cone_step.ConeStep("native")
     assert stepper.solve(sub).infeasible
     assert stepper.least_violation(sub) == pytest.approx(1e-3, rel=1e-7)
-    cone_only = qp_steps.StepProblem(jac=np.eye(4), res=np.zeros(4), radius=1.0, velocity=sub.velocity,
-                                     velocity_scale=sub.velocity_scale, cone_radius=0.0185)
+    cone_only = qp_steps.StepProblem(jac=np.eye(4), res=np.zeros(4), radius=1.0, cones=(cone,))
     assert stepper.least_violation(cone_only) == pytest.approx(5e-4, rel=1e-7)
-    relaxed = stepper.solve(sqp.relax(sub, stepper.least_violation(sub)))
+    relaxed = stepper.solve(sqp.relax_step(sub, stepper.least_violation(sub)))
     assert relaxed.solved
 
 

@@ -1,0 +1,374 @@
+"""The SQP solvers' model of one iterate: linearization, relaxation, curvature, correction.
+
+:func:`linearize` builds the step subproblem of :mod:`.qp_steps` at an iterate from the
+residuals, the Jacobian and every Bound of ``problem.bounds`` (the method is described in the
+docstring of :mod:`.sqp`: which bounds become rows and which cones, the normalised variables,
+the KAPPA relaxation of unreachable bounds, the multiplier shift of equalities, the curvature
+rows). :func:`model_violation` is the violation the step's model predicts, :func:`relax` the
+restoration's relaxation, :func:`second_order_correction` the correction of a trial point
+onto the linearized bounds, :func:`curvature_rows` the Lagrangian's curvature as
+least-squares rows, :func:`step_multipliers` and :func:`raise_penalties` the step's multipliers
+and the merit penalties they set.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .qp_steps import Cone, StepProblem
+
+KAPPA = 0.8           # fraction of the achievable violation reduction a relaxed bound asks for
+BOX_CAP = 1e3         # largest box half-width in the subproblem's normalised variables
+_CORNERS = np.array(list(itertools.product((-1.0, 1.0), repeat=4)))  # the box's 16 vertices
+
+
+@dataclass(frozen=True, eq=False)
+class Linearization:
+    """One iterate's step subproblem and what the loop needs to read its solution.
+
+    ``scale`` maps the subproblem's ``w`` to the state step, ``g = scale * w``; ``norm`` is the
+    normalisation ``c`` (the subproblem's objective is ``||J g + f||^2 / c^2``); ``values`` and
+    ``gradients`` are ``q_i(x)`` and ``grad q_i(x)`` of every bound (NaN rows where singular);
+    ``linear_lower`` / ``linear_upper`` say which sides the model takes as linearized (the
+    others by the exact value at the trial point: the cone, a left-out singular bound, a norm's
+    trivial lower bound); ``curvature`` holds the rows ``C`` (in ``g``) of the Lagrangian's
+    curvature term ``||C g||^2``; ``shift`` what each row's multiplier lacks (the equality
+    shift, see :func:`linearize`); ``plain_res`` the subproblem's residual before that shift;
+    ``expected`` the closed-form step of :func:`expected_step` (in ``u = D g``) and
+    ``expected_exact`` whether it solves the subproblem without its box.
+    """
+
+    sub: StepProblem
+    scale: np.ndarray
+    norm: float
+    values: np.ndarray
+    gradients: np.ndarray
+    linear_lower: np.ndarray
+    linear_upper: np.ndarray
+    curvature: np.ndarray | None
+    shift: np.ndarray
+    plain_res: np.ndarray
+    expected: np.ndarray
+    expected_exact: bool
+
+    @property
+    def linearized(self) -> np.ndarray:
+        """Bounds with a side modelled by their linearization (rows or left out as unreachable)."""
+        return self.linear_lower | self.linear_upper
+
+
+def is_singular(q, x) -> bool:
+    """``q.singular(x)`` where the functional has it, else a non-finite gradient."""
+    singular = getattr(q, "singular", None)
+    if callable(singular):
+        return bool(singular(x))
+    return not np.all(np.isfinite(q.gradient(x)))
+
+
+def curvature_rows(bounds, x, multipliers, use) -> np.ndarray | None:
+    """Rows ``C`` (in the state step g) with ``||C g||^2 = g^T M_+ g / 2``: the Lagrangian's
+    curvature the Gauss-Newton model lacks.
+
+    ``M = sum_i mu_i Hess q_i(x)`` over the bounds ``use`` marks with ``mu_i != 0`` (a user
+    functional without a Hessian is skipped); ``mu_i`` is the signed multiplier of ``L = PI +
+    sum_i mu_i q_i`` (positive at an active upper bound). Only the reduced Hessian ``Z^T M Z``
+    on the null space of those bounds' gradients enters SQP's convergence (a term ``A^T B +
+    B^T A`` with A the gradients changes nothing there), so M is first projected, ``P M P``
+    with ``P = I - A^+ A``, and then its positive-semidefinite part ``M_+`` is kept
+    (eigen-decomposition of the 4 x 4 symmetric matrix, positive eigenvalues only). The
+    projection matters for angles: the Hessian of a course or bearing is indefinite, ``-(r t^T
+    + t r^T) / |u|^2`` in the radial and tangential directions of u, but zero on the tangent
+    space, and its unprojected positive part would stiffen the model along the very direction
+    the bound leaves free (measured: a course equality then crawls, 100 iterations without
+    converging, against 11). A norm's Hessian ``M^T t t^T M / |u|`` is orthogonal to its
+    gradient ``M^T u / |u|`` (``M M^T`` is a multiple of I for every built-in), so it is left
+    whole: for one speed bound ``C = sqrt(mu / 2S) [0, 0, t_x, t_y]``, t the unit tangent of v,
+    and nothing for ``mu < 0`` (a lower bound holding the speed up). ``None`` when ``M_+`` is
+    zero.
+    """
+    terms = [(b, mu) for b, mu, on in zip(bounds, np.asarray(multipliers, dtype=float).tolist(),
+                                          np.asarray(use, dtype=bool).tolist()) if on and mu != 0.0]
+    if not any(getattr(b.q, "hessian", None) is not None for b, _ in terms):
+        return None
+    if len(terms) == 1 and getattr(terms[0][0].q, "kind", None) == "norm":
+        # Rank one and PSD, orthogonal to the gradient: M_+ is mu Hess |u| for mu > 0, else 0.
+        b, mu = terms[0]
+        if mu < 0.0:
+            return None
+        ux, uy = b.q.affine(x).tolist()
+        length = math.hypot(ux, uy)
+        return (math.sqrt(mu / (2.0 * length)) / length * (np.array([-uy, ux]) @ b.q.matrix))[None, :]
+    total = np.zeros((4, 4))
+    gradients = []
+    for b, mu in terms:
+        gradient = np.asarray(b.q.gradient(x), dtype=float)
+        if np.all(np.isfinite(gradient)):
+            gradients.append(gradient)
+        h = None if getattr(b.q, "hessian", None) is None else np.asarray(b.q.hessian(x), dtype=float)
+        if h is not None and h.shape == (4, 4) and np.all(np.isfinite(h)):
+            total += mu * 0.5 * (h + h.T)
+    if not np.any(total):
+        return None
+    a = np.array(gradients)
+    projector = np.eye(4) - np.linalg.pinv(a) @ a
+    size = float(np.max(np.abs(total)))  # rounding of the projection is relative to M itself
+    total = projector @ total @ projector
+    eigenvalues, vectors = np.linalg.eigh(0.5 * (total + total.T))
+    keep = eigenvalues > 1e-12 * size
+    if not np.any(keep):
+        return None
+    return np.sqrt(0.5 * eigenvalues[keep])[:, None] * vectors[:, keep].T
+
+
+def linearize(problem, x, f, jac, diag, delta, exact_norms: bool, multipliers=None,
+              negligible: float = 0.0) -> Linearization:
+    """Build the step subproblem at ``x`` (see the :mod:`.sqp` docstring: scaling, bounds,
+    relaxation, curvature); ``multipliers`` are the last step's signed multipliers of the
+    linearized rows (PI per unit of each constraint, one per bound) and ``negligible`` the
+    scaled step the stopping test calls negligible."""
+    bounds = problem.bounds
+    m = len(bounds)
+    multipliers = np.zeros(m) if multipliers is None else multipliers
+    values = np.array([b.value(x) for b in bounds], dtype=float)
+    gradients = np.full((m, 4), np.nan)
+    linear_lower, linear_upper, cone = [False] * m, [False] * m, [False] * m
+    for i, b in enumerate(bounds):
+        kind = getattr(b.q, "kind", "user")
+        cone[i] = exact_norms and kind == "norm" and b.has_upper and not b.is_equality
+        # A built-in functional's gradient is NaN exactly where it is singular; a user one may
+        # say so itself.
+        gradient = np.asarray(b.q.gradient(x), dtype=float)
+        if not (np.isfinite(gradient.sum()) and gradient.any()) or (kind == "user" and is_singular(b.q, x)):
+            continue  # left out at this iterate (a cone stays: it is exact where u = 0)
+        gradients[i] = gradient
+        # A norm's lower bound <= 0 holds for every state: left out.
+        linear_lower[i] = b.has_lower and not (kind == "norm" and b.lower <= 0.0 and not b.is_equality)
+        linear_upper[i] = b.has_upper and not cone[i]
+    linear_lower, linear_upper = np.array(linear_lower, dtype=bool), np.array(linear_upper, dtype=bool)
+    rows, res = jac, f
+    curvature = curvature_rows(bounds, x, multipliers, linear_lower | linear_upper)
+    if curvature is not None:
+        rows, res = np.vstack([jac, curvature]), np.concatenate([f, np.zeros(curvature.shape[0])])
+    # ||A u + f||^2 = ||R u + Q^T f||^2 + const with A = Q R: the subproblem gets the 4 x 4
+    # triangle and the residual's part in the range of A, not the part no step can change
+    # (1e7 times larger near a solution of a nonzero-residual problem, and the source of
+    # cancellation in A^T f and of a huge constant in an interior point's objective).
+    q, triangle = np.linalg.qr(rows / diag)
+    if not np.all(np.diag(triangle) != 0.0):
+        raise np.linalg.LinAlgError("rank-deficient Jacobian")
+    inverse = np.linalg.inv(triangle)  # R^-1, reused by the closed-form steps
+    res = q.T @ res
+    index = [i for i in range(m) if linear_lower[i] or linear_upper[i]]
+    lower = [bounds[i].lower - values[i] if linear_lower[i] else -np.inf for i in index]
+    upper = [bounds[i].upper - values[i] if linear_upper[i] else np.inf for i in index]
+    # The expected step also meets each cone's linearization (where it has one).
+    cone_lin = [i for i in range(m) if cone[i] and not np.isnan(gradients[i, 0])]
+    expected, exact = expected_step(inverse, res, gradients[index + cone_lin] / diag,
+                                    np.array(lower + [-np.inf] * len(cone_lin)),
+                                    np.array(upper + [bounds[i].upper - values[i] for i in cone_lin]))
+    norm = max(min(delta, float(np.max(np.abs(expected)))), negligible, 1e-12 * delta)
+    scale = norm / diag
+    # An interior-point backend handles a box 1e7 times its solution badly; capped, the box
+    # still lies far beyond any step the linearization asks for.
+    radius = min(delta / norm, BOX_CAP)
+    kept, sub_rows, sub_lower, sub_upper = [], [], [], []
+    for i, lo, hi in zip(index, lower, upper):
+        row = gradients[i] * scale
+        reach = radius * float(np.abs(row).sum())  # largest |a . w| over the box
+        if lo == hi:
+            lo = hi = min(max(lo, -KAPPA * reach), KAPPA * reach)
+        elif lo <= -reach and hi >= reach:
+            continue  # no step in the box reaches the bound: left out (an interior point would
+            # be handed a constraint 1e6 times farther than its solution)
+        else:
+            lo, hi = min(lo, KAPPA * reach), max(hi, -KAPPA * reach)
+        kept.append(i)
+        sub_rows.append(row)
+        sub_lower.append(lo)
+        sub_upper.append(hi)
+    cones = tuple(c for c in (_cone(bounds[i], i, x, values[i], scale, radius) for i in range(m) if cone[i])
+                  if c is not None)
+    res = res / norm
+    sub_rows = np.array(sub_rows).reshape(-1, 4)
+    sub_lower, sub_upper = np.array(sub_lower, dtype=float), np.array(sub_upper, dtype=float)
+    shifted, shift = _shift_equalities(triangle, inverse, res, sub_rows, sub_lower == sub_upper)
+    sub = StepProblem(jac=triangle, res=shifted, radius=radius, rows=sub_rows, lower=sub_lower, upper=sub_upper,
+                      scales=np.array([bounds[i].scale for i in kept], dtype=float), index=tuple(kept),
+                      labels=tuple(bounds[i].label for i in kept), cones=cones)
+    return Linearization(sub=sub, scale=scale, norm=norm, values=values, gradients=gradients,
+                         linear_lower=linear_lower, linear_upper=linear_upper, curvature=curvature,
+                         shift=shift, plain_res=res, expected=expected, expected_exact=exact)
+
+
+def _cone(bound, i, x, value, scale, radius) -> Cone | None:
+    """``||M (x + g) - c|| <= upper`` in ``w``; left out when no step in the box can leave it,
+    relaxed (KAPPA) when no step in the box can reach it."""
+    q = bound.q
+    center = q.affine(x)
+    matrix = q.matrix * scale
+    farthest = float(np.max(np.linalg.norm(center[None, :] + radius * _CORNERS @ matrix.T, axis=1)))
+    if farthest <= bound.upper:
+        return None
+    cone_radius = bound.upper
+    if value > cone_radius:
+        from scipy.optimize import lsq_linear
+
+        nearest = lsq_linear(matrix, -center, bounds=(-radius, radius), method="bvls").fun
+        cone_radius = max(cone_radius, value - KAPPA * (value - float(np.linalg.norm(nearest))))
+    return Cone(center=center, matrix=matrix, radius=float(cone_radius), scale=bound.scale, index=i,
+                label=bound.label)
+
+
+def _shift_equalities(triangle, inverse, res, rows, equalities) -> tuple[np.ndarray, np.ndarray]:
+    """Near a solution on equalities the objective's gradient ``2 R^T r`` is almost all in the
+    span of the equality rows and grows as 1/c. Shifting ``r`` by ``R^-T E^T sigma`` (E the unit
+    equality rows, sigma the least-squares fit of ``R^T r`` by ``E^T``) removes that part, which
+    changes the objective by a constant on ``E w = rhs`` and keeps the subproblem's multipliers
+    of order one; row k's multiplier then lacks ``2 sigma_k / |a_k|``. Returns the shifted
+    residual and each row's shift."""
+    shift = np.zeros(rows.shape[0])
+    if not equalities.any():
+        return res, shift
+    gradient = triangle.T @ res
+    if rows.shape[0] == 1:  # one equality row, closed form
+        length = float(np.sqrt(rows[0] @ rows[0]))
+        unit = rows[0] / length
+        sigma = float(unit @ gradient)
+        shift[0] = 2.0 * sigma / length
+        return res - inverse.T @ (unit * sigma), shift
+    lengths = np.linalg.norm(rows[equalities], axis=1)
+    units = rows[equalities] / lengths[:, None]
+    sigma = np.linalg.lstsq(units.T, gradient, rcond=None)[0]
+    shift[equalities] = 2.0 * sigma / lengths
+    return res - inverse.T @ (units.T @ sigma), shift
+
+
+def expected_step(inverse, res, rows, lower, upper) -> tuple[np.ndarray, bool]:
+    """The step ``u`` minimizing ``||R u + res||^2`` subject to ``lower <= rows u <= upper``
+    (no box), by a primal active-set method from the Gauss-Newton step (``inverse`` is
+    ``R^-1``): the size the subproblem's solution is expected to have. The flag says whether
+    it ended at a KKT point (it then solves the subproblem whenever the box is inactive)."""
+    gauss_newton = -inverse @ res
+    k_rows = rows.shape[0]
+    if k_rows == 0:
+        return gauss_newton, True
+    if k_rows == 1:  # the projection onto the nearer side, closed form
+        change = float(rows[0] @ gauss_newton)
+        target = min(max(change, lower[0]), upper[0])
+        if target == change:
+            return gauss_newton, True
+        whitened = rows[0] @ inverse
+        return gauss_newton + inverse @ whitened * ((target - change) / float(whitened @ whitened)), True
+    lengths = np.sum(np.abs(rows), axis=1)
+    sides = np.abs(np.where(np.isfinite(lower), lower, 0.0)) + np.abs(np.where(np.isfinite(upper), upper, 0.0))
+    whitened = rows @ inverse  # a R^-1: (R^T R)^-1 a^T = R^-1 (a R^-1)^T
+    active: dict[int, float] = {}
+    step = gauss_newton
+    for _ in range(2 * k_rows + 2):
+        if active:
+            keys = list(active)
+            w = whitened[keys]
+            gap = np.array([active[k] for k in keys]) - rows[keys] @ gauss_newton
+            try:
+                lam = np.linalg.solve(w @ w.T, gap)
+            except np.linalg.LinAlgError:
+                return step, False
+            step = gauss_newton + inverse @ (w.T @ lam)
+            # lam > 0 pushes the row up (a lower bound holding), lam < 0 down (an upper one).
+            wrong = [(abs(value), k) for k, value in zip(keys, lam) if lower[k] != upper[k]
+                     and ((active[k] == upper[k] and value > 0.0) or (active[k] == lower[k] and value < 0.0))]
+            if wrong:
+                del active[max(wrong)[1]]
+                continue
+        change = rows @ step
+        excess = np.maximum(lower - change, change - upper) - 1e-12 * (lengths * np.max(np.abs(step)) + sides)
+        if active:
+            excess[list(active)] = -np.inf
+        k = int(np.argmax(excess / np.maximum(lengths, 1e-300)))
+        if not excess[k] > 0.0:
+            return step, True
+        active[k] = lower[k] if change[k] < lower[k] else upper[k]
+    return step, False
+
+
+def relax_step(sub: StepProblem, least: float) -> StepProblem:
+    """``sub`` with every row and cone relaxed past the least violation ``least`` (over each
+    constraint's scale) by ``1 - KAPPA`` of the largest remaining violation at ``w = 0``."""
+    at_zero = np.maximum.reduce([np.zeros(sub.row_count), sub.lower, -sub.upper]) / sub.scales \
+        if sub.row_count else np.zeros(0)
+    worst = max([0.0, *at_zero, *((float(np.linalg.norm(c.center)) - c.radius) / c.scale for c in sub.cones)])
+    slack = least + (1.0 - KAPPA) * max(worst - least, 0.0) + 1e-12 * (1.0 + least)
+    cones = tuple(dataclasses.replace(c, radius=c.radius + slack * c.scale) for c in sub.cones)
+    return dataclasses.replace(sub, lower=sub.lower - slack * sub.scales, upper=sub.upper + slack * sub.scales,
+                               cones=cones)
+
+
+def relax(lin: Linearization, least: float) -> Linearization:
+    """``lin`` with its subproblem relaxed by :func:`relax_step`; the equality shift is undone
+    (the rows are no longer equalities, and the shift is a constant only on them)."""
+    sub = relax_step(dataclasses.replace(lin.sub, res=lin.plain_res), least)
+    return dataclasses.replace(lin, sub=sub, shift=np.zeros(sub.row_count))
+
+
+def model_violation(problem, x, g, lin: Linearization) -> np.ndarray:
+    """Each bound's violation (its unit) the step's model predicts at ``x + g``: linearized sides
+    by ``q_i(x) + grad q_i . g``, the others by the exact ``q_i(x + g)``."""
+    out = np.zeros(len(problem.bounds))
+    for i, b in enumerate(problem.bounds):
+        linear = lin.values[i] + float(lin.gradients[i] @ g) if lin.linearized[i] else np.nan
+        exact = b.value(x + g) if not (lin.linear_lower[i] and lin.linear_upper[i]) else np.nan
+        low = linear if lin.linear_lower[i] else exact
+        high = linear if lin.linear_upper[i] else exact
+        out[i] = max(0.0, b.lower - low, high - b.upper)
+    return out
+
+
+def second_order_correction(problem, x, g, lin: Linearization, trial_x, trial_violations) -> np.ndarray | None:
+    """The trial point moved onto the model's values of the linearized bounds it violates,
+    ``q_i -> clip(q_i(x) + grad q_i . g, lower_i, upper_i)``, by the least-norm Newton step
+    ``d = A^T (A A^T)^-1 (target - q(trial))`` with A the gradients at the trial point
+    (Fletcher's second-order correction). For one norm functional the step is exact: for speed
+    it rescales the velocity, keeping the course. ``None`` when there is nothing to correct."""
+    chosen = [i for i in np.flatnonzero(lin.linearized) if trial_violations[i] > 0.0]
+    if not chosen:
+        return None
+    bounds = [problem.bounds[i] for i in chosen]
+    if any(is_singular(b.q, trial_x) for b in bounds):
+        return None
+    target = np.array([np.clip(lin.values[i] + lin.gradients[i] @ g, problem.bounds[i].lower, problem.bounds[i].upper)
+                       for i in chosen])
+    a = np.array([b.q.gradient(trial_x) for b in bounds], dtype=float)
+    gap = target - np.array([b.value(trial_x) for b in bounds])
+    d = a.T @ np.linalg.lstsq(a @ a.T, gap, rcond=None)[0]
+    return trial_x + d if np.all(np.isfinite(d)) else None
+
+
+def step_multipliers(lin: Linearization, step, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The step's signed row multipliers and its cone multipliers, one per bound, in PI per
+    unit of each constraint (the subproblem objective is ``PI / c^2``)."""
+    rows, cones = np.zeros(m), np.zeros(m)
+    if step.row_multipliers.size:
+        rows[list(lin.sub.index)] = lin.norm**2 * (step.row_multipliers - lin.shift)
+    for cone, value in zip(lin.sub.cones, step.cone_multipliers):
+        cones[cone.index] = lin.norm**2 * max(float(value), 0.0)
+    return rows, cones
+
+
+def raise_penalties(mu: np.ndarray, drop: np.ndarray, predicted_cost: float, scales: np.ndarray) -> np.ndarray:
+    """Penalties meeting ``predicted_cost + mu . drop >= (mu . drop) / 2`` (N&W eq. 18.36,
+    rho = 1/2; ``drop`` is each bound's predicted reduction of its violation, in its unit): the
+    bounds whose model violation drops get ``mu_i += t / scale_i``, the least common ``t`` (one
+    rate per unit of scaled violation; for one bound ``mu = -2 predicted_cost / drop``)."""
+    dropping = drop > 0.0
+    if predicted_cost >= 0.0 or not np.any(dropping):
+        return mu
+    deficit = -2.0 * predicted_cost - float(mu @ drop)
+    if deficit <= 0.0:
+        return mu
+    rate = deficit / float(np.sum(drop[dropping] / scales[dropping]))
+    return mu + np.where(dropping, rate / scales, 0.0)
