@@ -1,60 +1,95 @@
 """The tracking problem as a CasADi nonlinear program solved by IPOPT (``ipopt``).
 
-The NLP is the least-squares problem of eq. (4.2) with the speed bound of eq. (4.8) written
-smoothly in the squared speed::
+The NLP is the least-squares problem of eq. (4.2) under the bounds of eq. (4.8), every bound of
+``problem.bounds`` written as smooth rows (:mod:`constrained_tma.solvers.bound_forms`)::
 
     minimize    PI(x) = sum_n f_n(x)^2    with f = (tau_measured - tau_model(x)) / sigma, eq. (4.3)
-    subject to  S_min^2 <= v_x^2 + v_y^2 <= S_max^2          (only when the Problem is bounded)
+    subject to  lbg <= g(x) <= ubg        g: the rows of every bound, stacked in bound order
 
 with the residuals of :meth:`constrained_tma.Problem.residuals` (same ordering, same assumed
-sensors). An equality bound ``S_min == S_max`` is passed as ``lbg == ubg``, which IPOPT
-treats as an equality constraint.
+sensors). Rows per bound (``s`` its feasibility scale, all rows dimensionless): a norm
+(speed, range) ``|u|^2 / s^2`` with squared bounds, a lower bound ``<= 0`` passed as
+``-inf`` (``|u|^2 >= 0`` always holds, and a barrier term there would hold an interior
+solution off the data optimum); a linear one (offset) ``u / s``; an angle (course, bearing)
+as the wedge of two linear inequalities in u for an arc up to 180 deg, ``e_lo x u = 0`` and
+``e_lo . u >= 0`` for an equality, the relative angle ``atan2`` about the arc's centre for a
+wider arc, no row for the full circle. An equality row has ``lbg == ubg``, which IPOPT treats
+as an equality constraint. A user-written functional has no symbolic form:
+:meth:`Ipopt.check` refuses such a Problem.
 
-Zero-velocity start
-    ``S^2`` is smooth, so the initial fix (v = 0) needs no special case, but its gradient
-    vanishes there: when the start violates a lower bound (``S_min > 0``, including the
+Singular points
+    The norm rows ``|u|^2`` and the wedge and ray rows are smooth everywhere, so the initial
+    fix (v = 0) needs no special case for speed or course; but the gradient of ``|u|^2``
+    vanishes at ``u = 0``: when the start violates a lower speed bound (including the
     equality), the linearized constraint is inconsistent, IPOPT regularizes its KKT matrix
-    heavily for many iterations, and where the speed-constrained problem has several local
-    minima it often reaches a different one than gauss-newton and scipy-slsqp (whose first
-    step is the unconstrained Gauss-Newton step). Pass ``x0`` (e.g. the unconstrained
-    estimate) to avoid the detour.
+    for many iterations, and where the problem has several local minima it may reach
+    another one than gauss-newton and scipy-slsqp (whose first step is the unconstrained
+    Gauss-Newton step). Phase one (below) leaves such a lower side out until the iterate
+    has left ``u = 0``. The arc row (arcs wider than 180 deg) is singular at ``u = 0``: a
+    start there is nudged by 0.1 L of the window-scaled state toward the arc's centre
+    (:func:`~constrained_tma.solvers.bound_forms.nudge_off_singular`, e.g. course: a velocity
+    of 0.1 L / T_w along the centre); no other start is changed.
 
 Build once, solve many
-    The symbolic NLP (SX, ``expand``) and its IPOPT instance depend only on the number of
-    samples N, on whether there is a speed bound, and on the options baked into the instance
-    (``hessian``, ``tol``, ``max_iterations``). Everything else -- measured delays, assumed
-    sensor positions (N, 3, 2), sample times, sigma and sound speed -- enters as the parameter
-    vector ``p``, and the bounds as ``lbg``/``ubg``, per solve. Instances are cached at module
-    level under that key; :func:`build_count` says how many were built, :func:`clear_cache`
-    drops them.
+    One symbolic NLP and IPOPT instance per number of samples, form of every bound and
+    baked option set; the data and every number of a bound enter per solve
+    (:mod:`constrained_tma.solvers.casadi_nlp`, which documents the cache key and the
+    parameter vector). :func:`build_count` and :func:`clear_cache` are re-exported here.
 
 Scaling
-    IPOPT's tolerances are absolute on its (gradient-scaled) NLP, so the decision variable is
-    ``z = [r_x(0), r_y(0), v_x T_w, v_y T_w]`` with ``T_w = max |t_k|`` (the window when
-    ``t_0 = 0``): the velocity becomes the displacement over the window (in L, like the
-    position), the contact is ``r(t) = r(0) + u t / T_w``, and the bound reads ``(S T_w)^2``.
-    Without it the squared speed (~1e-4 L^2/s^2) sits below IPOPT's constraint tolerances,
-    and its bound relaxation (``bound_relax_factor`` = 1e-8 on ``S^2``) alone moves ``S`` by
-    ~1e-7 L/s, more than the front door's 1e-6 S_max acceptance. Undone on return.
+    The decision variable is the window-scaled state ``z = [r_x(0), r_y(0), v_x T_w, v_y T_w]``
+    (:mod:`constrained_tma.solvers.casadi_nlp`); undone on return.
 
 Tolerance (option ``tol``, IPOPT's ``tol``)
     Default 1e-10 rather than IPOPT's 1e-8. IPOPT scales the cost by its gradient at x0,
     which is large far from the optimum; an interior solution is then held off the data
     optimum by the final barrier term, by up to ~1e-6 relative on noise-free straight-array
-    problems at 1e-8 (~1e-9 at 1e-10, for a few more iterations). For the same reason a
-    zero ``S_min`` is passed as ``lbg = -inf``: ``S^2 >= 0`` always holds.
+    problems at 1e-8 (~1e-9 at 1e-10, for a few more iterations).
 
 Hessian (option ``hessian``)
-    ``"exact"`` (default): CasADi's exact Hessian of the Lagrangian.
-    ``"gauss-newton"``: ``sigma_f 2 J^T J + lambda_g 2 diag(0, 0, 1, 1)`` -- the Gauss-Newton
-    Hessian of the cost plus the (exact, constant) Hessian of ``|u|^2`` times its multiplier,
-    supplied as nlpsol's ``hess_lag`` Function ``(x, p, lam_f, lam_g) -> triu(H)``.
-    Far from the optimum the exact Hessian is indefinite, and IPOPT's inertia-corrected
-    steps can cross the array axis to the (equally zero-residual) mirror solution; the
-    Gauss-Newton Hessian does not, but IPOPT's non-monotone filter line search can then
-    accept cost increases and stop at a stationary point at infinity (range ~1e17 L) that
-    it reports as ``Solve_Succeeded``. Both were seen on noise-free straight-array cases
-    from the initial fix (see tests/test_scipy_solvers.py, ``KNOWN``).
+    ``"gauss-newton"`` (default): ``sigma_f 2 J^T J + sum_i lambda_i Hess g_i`` -- the
+    Gauss-Newton Hessian of the cost plus the exact Hessian of the rows times their
+    multipliers (constant ``2 M^T M / s^2`` for a norm, zero for the linear rows), except the
+    arc rows (arcs wider than 180 deg), whose atan2 curvature is indefinite for either sign of
+    the multiplier and is left out (with it IPOPT ran off to a stationary point at infinity
+    from the fix on three of four catalogue cases); supplied as nlpsol's ``hess_lag``
+    Function ``(x, p, lam_f, lam_g) -> triu(H)``. Without the residuals' curvature IPOPT
+    (which has no trust region) can take ever longer steps along a flat direction of the
+    cost toward a stationary point at infinity (range or speed ~1e13 or more, seen with a
+    bearing arc 2 deg off the data): a solve that ends with the window-scaled state beyond
+    :data:`RUN_OFF` (1e3) times the start's is repeated with the exact Hessian from x0
+    (``extras["fallback"]`` says so; iterations and counts add up).
+    ``"exact"``: CasADi's exact Hessian of the Lagrangian. Far from the optimum it is
+    indefinite, and IPOPT's inertia-corrected steps cross the array axis to the (equally
+    zero-residual) mirror solution, or, with the known side as a constraint, stop on the
+    axis at a constrained stationary point (cost ~3e8 on figure 7a): at 13 of 61 figure-7a
+    equality points with the known side, where the Gauss-Newton Hessian reaches the best
+    solver's cost at all 61 (tests/test_ipopt.py; the mirrors are pinned in
+    tests/test_scipy_solvers.py, ``KNOWN``).
+
+Phase one (option ``phase_one``, default True)
+    At a start where ``u = 0`` (the fix: v = 0) a lower side of a norm row (speed above
+    ``S_min > 0``, including the equality) has a zero gradient and an inconsistent
+    linearization, and a course wedge, half-plane or ray sits at its apex, a stationary
+    point of the rows (the cost rises along every feasible velocity when the data's course
+    is outside the arc: IPOPT stopped there, v ~ 1e-13, at 2800 times the optimal cost).
+    With ``phase_one`` IPOPT first solves the problem without those rows (their sides set
+    to ``-inf``/``inf``; same instance, same start), then the full problem from that
+    solution; ``iterations`` and the evaluation counts add both, ``extras`` says how many
+    iterations were phase one. ``max_iterations`` bounds each phase; when phase one
+    reaches it, its point is returned as MAX_ITERATIONS. On the 61 figure-7a equality points
+    from the fix, without phase one, the exact Hessian missed the best solver's cost at 44
+    (25 mirrors, 19 higher local minima up to 25 % above, f < 0.6), the Gauss-Newton Hessian
+    at 4 (mirrors); with the known side at 22 and 5; with phase one and the Gauss-Newton
+    Hessian at none, with or without the known side. Without a degenerate row at the start
+    there is one solve, as before.
+
+Bound relaxation
+    IPOPT relaxes every inequality by ``bound_relax_factor`` (1e-8) of its bound, so an
+    active row ends ~1e-8 outside it: on the noise-free straight arrays, whose costs are
+    steep in the bound, that is 1e-7 of the cost, and the known side ``offset_at(0) >= 0``
+    ended at -1e-8 L (a "mirror" by the sign). The relaxation is switched off
+    (``bound_relax_factor = 0``); variable bounds, which it is meant for, are none here.
 
 Status
     ``nlpsol`` does not raise when IPOPT fails; ``stats()["return_status"]`` is mapped through
@@ -62,29 +97,46 @@ Status
     its looser ``acceptable_tol`` for 15 consecutive iterations, but not ``tol``) counts as
     SUCCESS, as it does for CasADi (``stats()["success"]`` is true); the front door still
     refuses an infeasible point, and ``extras["detail"]`` says which level was reached.
+    The status is the last phase's. ``Search_Direction_Becomes_Too_Small`` (STALLED) counts
+    as SUCCESS when the last iterate's scaled dual infeasibility is within IPOPT's
+    ``acceptable_tol`` (1e-6) and its primal infeasibility within 1e-8: seen after phase one,
+    whose solution starts phase two next to the optimum, where IPOPT's dual infeasibility
+    stalls at round-off (~4e-9) above ``tol`` and the step shrinks to 1e-14.
 
 | quantity      | what it counts                                                                  |
 |---------------|------------------------------------------------------------------------------------|
 | iterations    | IPOPT iterations ``stats()["iter_count"]``; ``max_iterations`` is ``ipopt.max_iter`` |
 | evaluations   | cost evaluations ``stats()["n_call_nlp_f"]``, line-search trials included          |
 
-``extras`` holds ``return_status``, the multiplier ``lam_g`` of ``|u|^2`` (scaled variable), every
-``n_call_*`` count, and CasADi's own timing ``t_wall_total`` / ``t_proc_total`` and per-function
-``t_wall_nlp_*`` (seconds).
+``extras`` holds ``return_status``; ``lam_g``, each constraint's multiplier by label in its
+own unit: ``lam`` of the Lagrangian ``PI + lam q`` (CasADi's sign: positive when an upper
+side is active, negative for a lower side; ``-lam`` is the optimal cost's sensitivity to the
+active bound), the rows' multipliers projected on ``grad q``, NaN at a singular point of q;
+``phase_one_iterations``; ``fallback`` when the exact Hessian took over; every ``n_call_*``
+count, and CasADi's own timing ``t_wall_total`` / ``t_proc_total`` and per-function
+``t_wall_nlp_*`` (seconds), summed over the solves.
 """
 
 from __future__ import annotations
 
-import threading
+import math
 
-import casadi as ca
 import numpy as np
 
 from constrained_tma.result import Status
 
+from . import bound_forms as forms
 from .base import Outcome, Solver
+from .casadi_nlp import (_instance, _rows, build_count, clear_cache, column_scale, parameters,  # noqa: F401
+                         row_limits, structure)
 
 HESSIANS = ("exact", "gauss-newton")
+# A Gauss-Newton solve whose window-scaled state ends beyond this many times the start's ran off
+# to a stationary point at infinity (module docstring, Hessian) and is repeated with "exact".
+RUN_OFF = 1e3
+# "Search_Direction_Becomes_Too_Small" counts as converged at a last iterate within these
+# (IPOPT's acceptable_tol, and its primal infeasibility on the dimensionless rows).
+ACCEPTABLE_DUAL, ACCEPTABLE_PRIMAL = 1e-6, 1e-8
 
 # IPOPT's ApplicationReturnStatus as CasADi reports it -> Status; anything else is SOLVER_ERROR.
 IPOPT_STATUS: dict[str, Status] = {
@@ -101,84 +153,28 @@ IPOPT_STATUS: dict[str, Status] = {
     "Diverging_Iterates": Status.NUMERICAL_ERROR,
 }
 
-_CACHE: dict[tuple, tuple[ca.Function, threading.Lock]] = {}
-_CACHE_LOCK = threading.Lock()
-_BUILDS = 0
+def multipliers(problem, x, lam_g) -> dict[str, float]:
+    """Each constraint's multiplier in its own unit: ``sum_rows lam_r (grad g_r . grad q) / |grad q|^2``.
 
-
-def build_count() -> int:
-    """How many IPOPT instances this process has built (one per shape and option set)."""
-    return _BUILDS
-
-
-def clear_cache() -> None:
-    """Forget every built instance (the build count keeps counting)."""
-    with _CACHE_LOCK:
-        _CACHE.clear()
-
-
-def parameters(problem, window: float) -> np.ndarray:
-    """The parameter vector ``p`` of one Problem, in the layout :func:`_build` expects.
-
-    ``[delays (N*2, row-major), sensors (N*3*2, row-major), t / T_w (N), sigma, c]``.
+    On the boundary every active row's gradient is parallel to ``grad q``, so this is the
+    multiplier of q itself (``grad PI + lam grad q = 0``); NaN where ``grad q`` is not
+    defined (a singular point of q).
     """
-    return np.concatenate([problem.delays.ravel(), problem.sensors.ravel(), problem.times / window,
-                           [problem.sigma, problem.sound_speed]])
-
-
-def _residuals(z, p, samples: int):
-    """Symbolic residuals of eq. (4.3) at the scaled state z, ordered as Problem.residuals."""
-    n = samples
-    delays = ca.reshape(p[: 2 * n], 2, n).T               # (N, 2); casadi reshapes column-major
-    sensors = ca.reshape(p[2 * n: 8 * n], 6, n).T          # (N, 6): [a1x, a1y, a2x, a2y, a3x, a3y]
-    times = p[8 * n: 9 * n]
-    sigma, sound_speed = p[9 * n], p[9 * n + 1]
-    rx = z[0] + times * z[2]
-    ry = z[1] + times * z[3]
-    dist = [ca.sqrt((rx - sensors[:, 2 * i]) ** 2 + (ry - sensors[:, 2 * i + 1]) ** 2) for i in range(3)]
-    f1 = (delays[:, 0] - (dist[1] - dist[0]) / sound_speed) / sigma
-    f2 = (delays[:, 1] - (dist[2] - dist[1]) / sound_speed) / sigma
-    return ca.vec(ca.horzcat(f1, f2).T)                    # interleave: [f1(t0), f2(t0), f1(t1), ...]
-
-
-def _build(samples: int, bounded: bool, hessian: str, tol: float, max_iterations: int) -> ca.Function:
-    z = ca.SX.sym("z", 4)
-    p = ca.SX.sym("p", 9 * samples + 2)
-    f = _residuals(z, p, samples)
-    nlp = {"x": z, "p": p, "f": ca.sumsqr(f)}
-    if bounded:
-        nlp["g"] = z[2] ** 2 + z[3] ** 2
-    options = {
-        "expand": True,
-        "error_on_fail": False,
-        "show_eval_warnings": False,  # a NaN at a trial point is IPOPT's to handle: stay silent
-        "calc_lam_p": False,          # parameter sensitivities are not needed (and warn on NaN)
-        "record_time": True,
-        "print_time": False,
-        "ipopt.print_level": 0,
-        "ipopt.sb": "yes",
-        "ipopt.tol": tol,
-        "ipopt.max_iter": max_iterations,
-    }
-    if hessian == "gauss-newton":
-        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", 1 if bounded else 0)
-        jac = ca.jacobian(f, z)
-        hess = lam_f * 2.0 * (jac.T @ jac)
-        if bounded:
-            hess += lam_g * ca.diag(ca.DM([0.0, 0.0, 2.0, 2.0]))
-        options["hess_lag"] = ca.Function("nlp_hess_l", [z, p, lam_f, lam_g], [ca.triu(hess)],
-                                          ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    return ca.nlpsol(f"ctma_ipopt_{samples}_{'b' if bounded else 'u'}", "ipopt", nlp, options)
-
-
-def _instance(samples: int, bounded: bool, options: dict) -> tuple[ca.Function, threading.Lock]:
-    global _BUILDS
-    key = (samples, bounded, options["hessian"], float(options["tol"]), int(options["max_iterations"]))
-    with _CACHE_LOCK:
-        if key not in _CACHE:
-            _CACHE[key] = (_build(*key), threading.Lock())
-            _BUILDS += 1
-        return _CACHE[key]
+    rows = forms.NumericRows(problem)
+    jac = rows.jacobian(np.asarray(x, dtype=float))
+    out, at = {}, 0
+    for bound, form, *_ in rows.items:
+        n = 1 if form == "user" else forms.rows_of(form)
+        grad_q = np.asarray(bound.q.gradient(x), dtype=float)
+        norm2 = float(grad_q @ grad_q)
+        if n == 0:
+            out[bound.label] = 0.0
+        elif not (math.isfinite(norm2) and norm2 > 0.0):
+            out[bound.label] = math.nan
+        else:
+            out[bound.label] = float(lam_g[at: at + n] @ (jac[at: at + n] @ grad_q)) / norm2
+        at += n
+    return out
 
 
 class Ipopt(Solver):
@@ -188,7 +184,8 @@ class Ipopt(Solver):
     defaults = {
         "max_iterations": 200,  # ipopt.max_iter (IPOPT's own default is 3000); converges in ~20-30 here
         "tol": 1e-10,           # ipopt.tol (IPOPT: 1e-8); see "Tolerance" in the module docstring
-        "hessian": "exact",     # or "gauss-newton"
+        "hessian": "gauss-newton",  # or "exact"; see "Hessian" in the module docstring
+        "phase_one": True,      # first solve without the singular lower norm sides (module docstring)
     }
 
     def check(self, problem, options) -> None:
@@ -198,29 +195,107 @@ class Ipopt(Solver):
         tol = options["tol"]
         if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not (np.isfinite(tol) and tol > 0):
             raise ValueError(f"ipopt: tol must be a positive number, got {tol!r}")
+        if not isinstance(options["phase_one"], bool):
+            raise ValueError(f"ipopt: phase_one must be True or False, got {options['phase_one']!r}")
+        for bound in problem.bounds:
+            if forms.form_of(bound) == "user":
+                raise ValueError(
+                    f"ipopt: constraint {bound.label!r} has a user-written functional ({bound.q.name!r}) "
+                    "without a symbolic form; ipopt needs the built-in functionals (speed, course, "
+                    "range_at, bearing_at, offset_at). Use a solver that takes value/gradient callables, "
+                    "e.g. 'scipy-slsqp' or 'gauss-newton'.")
 
     def run(self, problem, x0, options) -> Outcome:
-        solver, lock = _instance(problem.samples, problem.is_bounded, options)
-        window = float(np.max(np.abs(problem.times))) or 1.0
-        scale = np.array([1.0, 1.0, window, window])
-        bounds = {}
-        if problem.is_bounded:
-            lo, hi = problem.speed_bounds
-            # S >= 0 always holds: a zero S_min is no constraint, and leaving it out spares
-            # IPOPT a barrier term that would hold an interior solution off the data optimum.
-            lower = (lo * window) ** 2 if lo > 0.0 or problem.is_equality else -np.inf
-            bounds = {"lbg": lower, "ubg": (hi * window) ** 2}
-        with lock:  # one nlpsol memory: keep a solve and its stats together across threads
-            solution = solver(x0=x0 * scale, p=parameters(problem, window), **bounds)
+        outcome = _phases(problem, x0, options)
+        if options["hessian"] == "gauss-newton" and _ran_off(problem, x0, outcome.x):
+            # A stationary point at infinity of the Gauss-Newton model (module docstring,
+            # Hessian): the exact Hessian's curvature keeps IPOPT in range; counts add up.
+            exact = _phases(problem, x0, {**options, "hessian": "exact"})
+            for key, value in outcome.extras.items():
+                if key.startswith(("n_call_", "t_wall_", "t_proc_")):
+                    exact.extras[key] = exact.extras.get(key, 0) + value
+            exact.extras["fallback"] = (f"gauss-newton Hessian ran off ({outcome.extras['return_status']}, "
+                                        f"{outcome.iterations} iterations); exact Hessian from x0")
+            exact.iterations += outcome.iterations
+            exact.evaluations = int(exact.extras.get("n_call_nlp_f", 0))
+            outcome = exact
+        return outcome
+
+
+def _ran_off(problem, x0, x) -> bool:
+    """True when the window-scaled state is not finite or beyond RUN_OFF times the start's."""
+    scale = column_scale(problem)
+    z, z0 = x * scale, np.asarray(x0) * scale
+    return not np.all(np.isfinite(z)) or float(np.linalg.norm(z)) > RUN_OFF * max(1.0, float(np.linalg.norm(z0)))
+
+
+def _phases(problem, x0, options) -> Outcome:
+    """Phase one (if any) and the full problem with one instance (module docstring)."""
+    shape = structure(problem)
+    solver, lock = _instance(problem.samples, shape, options)
+    scale = column_scale(problem)
+    z0 = forms.nudge_off_singular(problem, x0 * scale, scale)
+    p = parameters(problem)
+    lbg, ubg = row_limits(problem)
+    relaxed = _phase_one_limits(problem, shape, x0, lbg, ubg) if options["phase_one"] else None
+    calls: dict[str, int] = {}
+    iterations = phase_one = 0
+    with lock:  # one nlpsol memory: keep a solve and its stats together across threads
+        if relaxed is not None:
+            first = solver(x0=z0, p=p, lbg=relaxed[0], ubg=relaxed[1])
             stats = solver.stats()
-        x = np.array(solution["x"], dtype=float).ravel() / scale
-        return_status = stats.get("return_status", "unknown")
-        status = IPOPT_STATUS.get(return_status, Status.SOLVER_ERROR)
-        extras = {"return_status": return_status}
-        if return_status != "Solve_Succeeded":
-            extras["detail"] = f"IPOPT: {return_status}"
-        if problem.is_bounded:
-            extras["lam_g"] = float(np.array(solution["lam_g"]).ravel()[0])
-        extras.update({k: v for k, v in stats.items() if k.startswith(("n_call_", "t_wall_", "t_proc_"))})
-        return Outcome(x=x, status=status, iterations=int(stats.get("iter_count", 0)),
-                       evaluations=int(stats.get("n_call_nlp_f", 0)), extras=extras)
+            iterations, calls = int(stats.get("iter_count", 0)), _calls(stats)
+            z1 = np.array(first["x"], dtype=float).ravel()
+            if np.all(np.isfinite(z1)):
+                z0 = z1
+        if relaxed is not None and stats.get("return_status") == "Maximum_Iterations_Exceeded":
+            solution, calls = first, {}      # the iteration budget ran out in phase one
+            phase_one, iterations = iterations, 0
+        else:
+            phase_one = iterations
+            solution = solver(x0=z0, p=p, **({"lbg": lbg, "ubg": ubg} if lbg.size else {}))
+            stats = solver.stats()
+    x = np.array(solution["x"], dtype=float).ravel() / scale
+    return_status = stats.get("return_status", "unknown")
+    status = IPOPT_STATUS.get(return_status, Status.SOLVER_ERROR)
+    extras = {"return_status": return_status, "phase_one_iterations": phase_one}
+    if return_status != "Solve_Succeeded":
+        extras["detail"] = f"IPOPT: {return_status}"
+    if return_status == "Search_Direction_Becomes_Too_Small" and _acceptable(stats):
+        status = Status.SUCCESS   # the step vanished at a point IPOPT would accept (module docstring)
+        extras["detail"] += " at an acceptable point"
+    if problem.bounds and np.all(np.isfinite(x)):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            extras["lam_g"] = multipliers(problem, x, np.array(solution["lam_g"], dtype=float).ravel())
+    extras.update({k: v + calls.get(k, 0) for k, v in _calls(stats).items()})
+    return Outcome(x=x, status=status, iterations=iterations + int(stats.get("iter_count", 0)),
+                   evaluations=int(extras.get("n_call_nlp_f", 0)), extras=extras)
+
+
+def _acceptable(stats: dict) -> bool:
+    """The last iterate within IPOPT's acceptable_tol (1e-6) in its scaled dual infeasibility
+    and within ACCEPTABLE_PRIMAL in its primal infeasibility."""
+    last = stats.get("iterations") or {}
+    inf_du, inf_pr = (last.get("inf_du") or [np.inf])[-1], (last.get("inf_pr") or [np.inf])[-1]
+    return bool(inf_du <= ACCEPTABLE_DUAL and inf_pr <= ACCEPTABLE_PRIMAL)
+
+
+def _calls(stats: dict) -> dict:
+    """Evaluation counts and CasADi timings of one solve (summed over the phases)."""
+    return {k: v for k, v in stats.items() if k.startswith(("n_call_", "t_wall_", "t_proc_"))}
+
+
+def _phase_one_limits(problem, shape, x0, lbg, ubg) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(lbg, ubg)`` without the rows that are degenerate at x0 (module docstring, Phase
+    one): the lower side of a norm row, and every row of a wedge, half-plane or ray (the
+    apex), whose ``u`` vanishes there; ``None`` when there is none (one solve)."""
+    lower, upper, at, changed = lbg.copy(), ubg.copy(), 0, False
+    for bound, form in zip(problem.bounds, shape):
+        n = forms.rows_of(form)
+        if bound.q.singular(x0):
+            if form == "norm" and np.isfinite(lbg[at]):
+                lower[at], changed = -np.inf, True
+            elif form in ("wedge", "half-plane", "ray"):
+                lower[at: at + n], upper[at: at + n], changed = -np.inf, np.inf, True
+        at += n
+    return (lower, upper) if changed else None

@@ -7,19 +7,37 @@ front door passes (``problem.x0`` unless given).
 scipy-lsq
     ``least_squares(problem.residuals, x0, jac=problem.jacobian, method=...)`` with
     ``method`` "trf" (default), "lm" or "dogbox" and scipy's own tolerances. It has no
-    nonlinear constraints, so :meth:`ScipyLeastSquares.check` refuses a bounded Problem
-    before solving, as scipy refuses bounds for "lm". ``max_iterations`` is passed as
+    nonlinear constraints, so :meth:`ScipyLeastSquares.check` refuses a Problem with any
+    constraint before solving (naming them, and pointing at ``with_constraints()`` and the
+    constrained solvers), as scipy refuses bounds for "lm". ``max_iterations`` is passed as
     ``max_nfev``, scipy's only limit: at most that many residual evaluations (the start
     included; MINPACK's "lm" may count one more); ``max_iterations=1`` evaluates the start
     (and its Jacobian) only and stops with status 0.
 
 scipy-slsqp
-    ``minimize(method="SLSQP")`` on ``PI/2`` with its analytic gradient ``J^T f`` and the
-    speed bound as inequality constraints on the squared speed, normalized by ``S_max^2``::
+    ``minimize(method="SLSQP")`` on ``PI/2`` with its analytic gradient ``J^T f`` and every
+    bound of ``problem.bounds`` as smooth rows ``lbg <= g(x) <= ubg``
+    (:mod:`constrained_tma.solvers.bound_forms`, the rows ipopt uses, each dimensionless:
+    normalized by the bound's feasibility scale ``s``): a norm (speed, range) as
+    ``|u|^2 / s^2`` with squared bounds, a lower bound ``<= 0`` left out; a linear one
+    (offset) as ``u / s``; an angle (course, bearing) as the wedge of two linear inequalities
+    in u for arcs up to 180 deg (``e_lo x u = 0`` and ``e_lo . u >= 0`` for an equality), the
+    relative angle about the arc's centre for wider arcs. Every finite side of every row is
+    one SLSQP inequality, ``g - lbg >= 0`` or ``ubg - g >= 0``, with its analytic Jacobian::
 
-        1 - S^2 / S_max^2 >= 0,        S^2 / S_max^2 - (S_min / S_max)^2 >= 0  (if S_min > 0)
+        e.g. speed in [S_min, S_max]:   (S_max^2 - S^2) / s^2 >= 0,   (S^2 - S_min^2) / s^2 >= 0
 
-    with analytic constraint Jacobians. An equality bound ``S_min == S_max`` is this pair of
+    A user-written functional is one row ``q(x) / s`` through its value and gradient
+    callables (its Hessian is not used).
+
+    Singular points: the norm, wedge and ray rows are smooth everywhere, so the fix (v = 0)
+    is an ordinary start; there ``|u|^2`` has a zero gradient, so a lower speed side is
+    linearized as ``0 . d >= S_min^2``, inconsistent, and SLSQP relaxes the subproblem and
+    goes on. The relative-angle row (arcs wider than 180 deg) and a user functional whose
+    gradient is not finite take a zero gradient at that iterate (the arc row is 0 there,
+    inside the arc): left out of that step's linearization.
+
+    An equality (a norm with ``S_min == S_max``, the ray's ``e_lo x u = 0``) is a pair of
     inequalities, not an ``"eq"`` constraint: at the zero-velocity start the gradient of
     ``S^2`` vanishes, the linearized equality ``0 . d = S*^2`` is inconsistent and SLSQP
     stops at once with "Singular matrix C in LSQ subproblem" (status 6), whereas for an
@@ -38,9 +56,13 @@ scipy-slsqp
     every cost scale: noise-free problems converge to ``PI = 0`` and need it small (1e-12
     recovers the truth to ~2e-7 relative, 1e-10 only to ~1e-6), while the round-off of
     ``PI`` grows with ``PI`` (the residuals are differences of delays ~1e3 sigma), and
-    beyond ``PI ~ 1e4`` (speed bounds far from the data) SLSQP can stop near the optimum,
-    ~1e-8 relative off, with "Positive directional derivative for linesearch" (STALLED);
-    raise ``ftol`` there. fig6's own modes (``PI ~ 1e2-1e3``) converge at 1e-12.
+    beyond ``PI ~ 1e3`` (bounds far from the data) a goal of 1e-12 is below the round-off
+    of ``PI/2`` and SLSQP's line search fails at the optimum ("Positive directional
+    derivative for linesearch", mode 8). After such a stop SLSQP goes on once from its point
+    with ``acc`` raised to :data:`SLSQP_ROUNDOFF` (1e-13) times ``PI/2`` there, for the
+    iterations left (``extras["ftol_floor"]``); it then converges, to ~1e-10 of the
+    reference on the general-bounds catalogue. fig6's own modes (``PI ~ 1e2-1e3``) converge
+    at 1e-12 directly.
 
 Status codes are mapped through :data:`LSQ_STATUS` and :data:`SLSQP_STATUS` (fallback
 ``SOLVER_ERROR``); scipy's message goes to ``extras["detail"]`` when not a success.
@@ -60,6 +82,7 @@ from scipy.optimize import least_squares, minimize
 from constrained_tma.result import Status
 
 from .base import Outcome, Solver
+from .bound_forms import NumericRows
 
 LSQ_METHODS = ("trf", "lm", "dogbox")
 
@@ -73,6 +96,10 @@ LSQ_STATUS: dict[int, Status] = {
     3: Status.SUCCESS,            # xtol
     4: Status.SUCCESS,            # ftol and xtol
 }
+
+# Relative round-off of PI/2 (~500 machine epsilons): SLSQP's precision goal is floored at this
+# times PI/2 after a failed line search (module docstring).
+SLSQP_ROUNDOFF = 1e-13
 
 # SLSQP's exit mode -> Status.
 SLSQP_STATUS: dict[int, Status] = {
@@ -138,10 +165,11 @@ class ScipyLeastSquares(Solver):
     }
 
     def check(self, problem, options) -> None:
-        if problem.is_bounded:
-            raise ValueError(f"Method {self.name!r} doesn't support speed bounds "
-                             f"(got {problem.speed_bounds}); use with_speed_bounds(None), or a "
-                             "constrained solver such as 'ipopt' or 'scipy-slsqp'.")
+        if problem.constraints:
+            described = "; ".join(c.describe() for c in problem.constraints)
+            raise ValueError(f"Method {self.name!r} doesn't support constraints (speed bounds or any "
+                             f"bound of eq. 4.8); got: {described}. Use problem.with_constraints() for "
+                             "none, or a constrained solver such as 'scipy-slsqp', 'ipopt' or 'gauss-newton'.")
         if options["method"] not in LSQ_METHODS:
             raise ValueError(f"{self.name}: method must be one of {', '.join(map(repr, LSQ_METHODS))}, "
                              f"got {options['method']!r}")
@@ -165,7 +193,7 @@ class ScipyLeastSquares(Solver):
 
 
 class ScipySlsqp(Solver):
-    """``scipy.optimize.minimize(method="SLSQP")`` with speed bounds; see the module docstring."""
+    """``scipy.optimize.minimize(method="SLSQP")`` with every bound of eq. (4.8); see the module docstring."""
 
     name = "scipy-slsqp"
     defaults = {
@@ -189,10 +217,20 @@ class ScipySlsqp(Solver):
             f, jac = problem.residuals_and_jacobian(state(z))
             return 0.5 * float(f @ f), solve_triangular(whitening, jac.T @ f, trans="T")
 
+        constraints = _bound_constraints(problem, state, whitening)
         res = minimize(half_cost_and_gradient, np.zeros(x0.size), jac=True, method="SLSQP",
-                       constraints=_speed_constraints(problem, state, whitening),
+                       constraints=constraints,
                        options={"maxiter": options["max_iterations"], "ftol": options["ftol"]})
-        return _outcome(state(res.x), res.status, SLSQP_STATUS, res.message, res.nit, res.nfev)
+        nit, nfev, extras = res.nit, res.nfev, {}
+        # A precision goal below the round-off of PI/2 makes the line search fail at the optimum
+        # (mode 8): go on from there once with acc at that floor (module docstring).
+        floor = SLSQP_ROUNDOFF * float(res.fun) if np.isfinite(res.fun) else 0.0
+        remaining = options["max_iterations"] - res.nit
+        if res.status == 8 and floor > options["ftol"] and remaining > 0:
+            res = minimize(half_cost_and_gradient, res.x, jac=True, method="SLSQP", constraints=constraints,
+                           options={"maxiter": remaining, "ftol": floor})
+            nit, nfev, extras = nit + res.nit, nfev + res.nfev, {"ftol_floor": floor}
+        return _outcome(state(res.x), res.status, SLSQP_STATUS, res.message, nit, nfev, **extras)
 
 
 def _whitening(jac: np.ndarray) -> np.ndarray:
@@ -205,24 +243,22 @@ def _whitening(jac: np.ndarray) -> np.ndarray:
     return np.diag(np.where(norms > 0.0, norms, 1.0))
 
 
-def _speed_constraints(problem, state, whitening) -> list[dict]:
-    """SLSQP inequality constraints ``S_min^2 <= S^2 <= S_max^2``, normalized by ``S_max^2``."""
-    if not problem.is_bounded:
+def _bound_constraints(problem, state, whitening) -> list[dict]:
+    """One SLSQP inequality per finite side of every row of every bound (module docstring):
+    ``g - lbg >= 0`` and ``ubg - g >= 0``, an equality row giving both; Jacobians in z."""
+    if not problem.bounds:
         return []
-    lo, hi = problem.speed_bounds
-    scale = hi**2 if hi > 0.0 else 1.0
+    rows = NumericRows(problem)
+    lower, upper = np.isfinite(rows.lower), np.isfinite(rows.upper)
+    if not (lower.any() or upper.any()):
+        return []
 
-    def ratio(z):  # S^2 / S_max^2
-        x = state(z)
-        return (x[2] ** 2 + x[3] ** 2) / scale
+    def sides(z):
+        g = rows.values(state(z))
+        return np.concatenate([g[lower] - rows.lower[lower], rows.upper[upper] - g[upper]])
 
-    def ratio_gradient(z):  # d(S^2 / S_max^2)/dz = U^-T [0, 0, 2 v] / S_max^2
-        x = state(z)
-        return solve_triangular(whitening, np.array([0.0, 0.0, 2.0 * x[2], 2.0 * x[3]]) / scale, trans="T")
+    def sides_jacobian(z):  # d g / d z = d g / d x  U^-1
+        jac = solve_triangular(whitening, rows.jacobian(state(z)).T, trans="T").T
+        return np.vstack([jac[lower], -jac[upper]])
 
-    constraints = [{"type": "ineq", "fun": lambda z: np.array([hi**2 / scale - ratio(z)]),
-                    "jac": lambda z: -ratio_gradient(z)[None, :]}]
-    if lo > 0.0:
-        constraints.append({"type": "ineq", "fun": lambda z: np.array([ratio(z) - lo**2 / scale]),
-                            "jac": lambda z: ratio_gradient(z)[None, :]})
-    return constraints
+    return [{"type": "ineq", "fun": sides, "jac": sides_jacobian}]

@@ -1,4 +1,7 @@
-"""The ``ipopt`` solver (CasADi nlpsol + IPOPT): accuracy, build cache, contract."""
+"""The ``ipopt`` solver (CasADi nlpsol + IPOPT): accuracy, build cache, contract, and the
+general bounds: symbolic rows against the numeric ones, one build per constraint structure,
+multipliers against the optimal cost's sensitivity, the known side on figure 7a. The
+reference-optimum catalogue of every functional is in tests/test_scipy_solvers.py."""
 
 from __future__ import annotations
 
@@ -8,12 +11,13 @@ import pytest
 pytest.importorskip("casadi", reason="solver 'ipopt' needs the optional package casadi (pip install casadi)")
 
 import constrained_tma as ctma  # noqa: E402
+from constrained_tma import Constraint, course, offset_at, range_at, speed  # noqa: E402
 from constrained_tma.solvers import casadi_  # noqa: E402
 
 # Tolerances (the straight-array truth recovery of every solver of this family is in
 # test_scipy_solvers.py, with its catalogue of geometries).
 HESSIAN_COST_RTOL = 1e-8   # exact and Gauss-Newton Hessians reach the same KKT point
-FEASIBILITY_RTOL = 1e-6    # of S_max, the front door's acceptance rule
+FEASIBILITY_RTOL = ctma.tolerances.FEASIBILITY_RTOL  # max_violation is over each scale (speed: S_max)
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +32,7 @@ def test_hessians_agree_on_fig6(fig6, mode):
     gauss_newton = ctma.solve(problem, "ipopt", hessian="gauss-newton")
     assert exact.success and gauss_newton.success
     for res in (exact, gauss_newton):
-        assert res.max_violation <= FEASIBILITY_RTOL * problem.speed_bounds[1]
+        assert res.max_violation <= FEASIBILITY_RTOL
     assert gauss_newton.cost == pytest.approx(exact.cost, rel=HESSIAN_COST_RTOL)
 
 
@@ -71,7 +75,7 @@ def test_reports_counts_and_casadi_timing(fig6):
     assert 0.0 < res.extras["t_wall_total"] <= res.solve_time
     # The bound S <= 3 S_true is active at fig6's optimum (speed error +3 unconstrained):
     # its multiplier is positive (CasADi's sign: upper bound active).
-    assert res.extras["lam_g"] > 0.0
+    assert res.extras["lam_g"]["speed"] > 0.0
 
 
 def test_numerical_failure_is_reported_silently(fig6, capfd):
@@ -82,3 +86,112 @@ def test_numerical_failure_is_reported_silently(fig6, capfd):
     assert "Invalid_Number_Detected" in res.message
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+
+
+# -- general bounds ---------------------------------------------------------------------------
+def test_symbolic_rows_equal_the_numeric_rows():
+    # The CasADi rows (ipopt, in z = D x with the blocks of p) and bound_forms' numeric rows
+    # (scipy-slsqp), which tests/test_scipy_solvers.py holds to q.value, agree at random states.
+    from test_scipy_solvers import ROW_CONSTRAINTS, random_states
+
+    import casadi as ca
+    from constrained_tma.solvers import bound_forms as forms
+
+    problem = ctma.load_scenario("fig6").realize(frequency=1.0).problem.with_constraints(*ROW_CONSTRAINTS)
+    shape = casadi_.structure(problem)
+    z, p = ca.SX.sym("z", 4), ca.SX.sym("p", casadi_.parameters(problem).size)
+    rows = ca.Function("rows", [z, p], [ca.vertcat(*casadi_._rows(z, p, problem.samples, shape))])
+    numeric, scale = forms.NumericRows(problem), casadi_.column_scale(problem)
+    lbg, ubg = casadi_.row_limits(problem)
+    np.testing.assert_array_equal(lbg, numeric.lower)
+    np.testing.assert_array_equal(ubg, numeric.upper)
+    for x in random_states(problem, 50):
+        symbolic = np.array(rows(x * scale, casadi_.parameters(problem))).ravel()
+        np.testing.assert_allclose(symbolic, numeric.values(x), rtol=1e-12, atol=1e-12)
+
+
+def _bounded(scenario, frequency, speed_max, arc, side):
+    case = scenario.realize(frequency=frequency, amplitude=1e-3)
+    return case.problem.with_constraints(Constraint(speed(), None, speed_max), Constraint(course(), *arc),
+                                         Constraint(offset_at(0.0), *side), Constraint(range_at(594.0), 20.0, 200.0))
+
+
+def test_builds_once_per_constraint_structure():
+    # Other numbers (bounds, arc, sensors, data), same forms: one instance. A wider arc than
+    # 180 deg is another form (the relative angle): another instance.
+    scenario = ctma.load_scenario("fig6")
+    casadi_.clear_cache()
+    before = casadi_.build_count()
+    first = ctma.solve(_bounded(scenario, 1.0, 0.02, (20.0, 70.0), (0.0, None)), "ipopt")
+    second = ctma.solve(_bounded(scenario, 3.0, 0.03, (350.0, 100.0), (None, 90.0)), "ipopt")
+    assert first.success and second.success, (first.message, second.message)
+    assert casadi_.build_count() == before + 1
+    ctma.solve(_bounded(scenario, 1.0, 0.02, (300.0, 150.0), (0.0, None)), "ipopt")   # 210 deg wide
+    assert casadi_.build_count() == before + 2
+
+
+def test_multipliers_are_the_sensitivity_of_the_optimal_cost(fig6):
+    # lam_g of a constraint in its own unit is -dPI*/d(upper) (CasADi's sign), checked by
+    # re-solving with the bound moved both ways: central differences.
+    problem = fig6.modes["inequality"].with_known_side()
+    res = ctma.solve(problem, "ipopt")
+    assert res.success, res.message
+    upper = problem.speed_bounds[1]
+    step = 1e-4 * upper
+    moved = [ctma.solve(problem.with_speed_bounds(0.0, upper + d), "ipopt").cost for d in (step, -step)]
+    assert res.extras["lam_g"]["speed"] == pytest.approx(-(moved[0] - moved[1]) / (2 * step), rel=1e-4)
+    assert abs(res.extras["lam_g"]["known side"]) <= 1e-6 * res.extras["lam_g"]["speed"] * upper  # inactive
+
+
+# Figure-7a frequencies where ipopt (exact Hessian, one phase: the defaults before general
+# bounds) ended on the mirror solution without the known side.
+MIRRORED_BEFORE = [0.3981, 0.7356, 1.9953, 3.1623, 9.2612]
+
+
+@pytest.fixture(scope="module")
+def fig7():
+    return ctma.load_scenario("fig7")
+
+
+@pytest.mark.parametrize("frequency", MIRRORED_BEFORE)
+def test_known_side_keeps_ipopt_off_the_mirror(fig7, frequency):
+    frequency = min(fig7.frequencies, key=lambda f: abs(f - frequency))
+    plain = fig7.realize(frequency=frequency, amplitude=fig7.amplitudes[0]).modes["equality"]
+    before = ctma.solve(plain, "ipopt", hessian="exact", phase_one=False)
+    assert ctma.is_mirror(before.x, plain)
+    problem = plain.with_known_side()
+    res = ctma.solve(problem, "ipopt")
+    assert res.success, res.message
+    assert not ctma.is_mirror(res.x, problem)
+    other = ctma.solve(problem, "scipy-slsqp")
+    assert other.success and not ctma.is_mirror(other.x, problem)
+    assert res.cost <= other.cost * (1 + 1e-6)
+
+
+def _straight(name):
+    from catalogue import straight_scenario
+
+    return straight_scenario(name).realize().problem
+
+
+def test_phase_one_leaves_the_course_wedge_apex():
+    # Truth course 300, arc [270, 295]: from the fix (v = 0, the wedge's apex) the cost rises
+    # along every feasible velocity; without phase one IPOPT stops there (v ~ 1e-13).
+    problem = _straight("aft-crossing").with_constraints(Constraint(course(), 270.0, 295.0))
+    one_phase = ctma.solve(problem, "ipopt", phase_one=False)
+    assert problem.speed(one_phase.x) < 1e-9
+    res = ctma.solve(problem, "ipopt")
+    assert res.success and res.extras["phase_one_iterations"] > 0
+    other = ctma.solve(problem, "scipy-slsqp")
+    assert res.cost == pytest.approx(other.cost, rel=1e-8)
+
+
+def test_a_run_off_to_infinity_falls_back_to_the_exact_hessian():
+    # A bearing arc 2 deg off the data (truth 330, arc [332, 10]): the Gauss-Newton model runs
+    # off (speed ~1e12 L/s); the exact Hessian from x0 reaches the optimum.
+    problem = _straight("port-side").with_constraints(Constraint(ctma.bearing_at(0.0), 332.0, 10.0))
+    res = ctma.solve(problem, "ipopt")
+    assert res.success, res.message
+    assert "fallback" in res.extras
+    other = ctma.solve(problem, "scipy-slsqp")
+    assert res.cost == pytest.approx(other.cost, rel=1e-8)

@@ -1,0 +1,167 @@
+"""The CasADi NLP behind ``ipopt`` (:mod:`constrained_tma.solvers.casadi_`): symbols, parameters, cache.
+
+The cost of eq. (4.2) with the residuals of eq. (4.3) (same ordering and assumed sensors as
+:meth:`constrained_tma.Problem.residuals`) and the rows of every bound
+(:mod:`constrained_tma.solvers.bound_forms`), in the window-scaled state z.
+
+Build once, solve many
+    The symbolic NLP (SX, ``expand``) and its IPOPT instance depend only on the number of
+    samples N, on the *form* of every bound in order (norm, linear, wedge, half-plane, ray,
+    arc, free: the constraint kinds and, for an angle, its arc's width class), and on the
+    options baked into the instance (``hessian``, ``tol``, ``max_iterations``); that tuple is
+    the cache key. Everything else enters per solve: measured delays, assumed sensor
+    positions (N, 3, 2), sample times, sigma and sound speed, and for every bound its
+    ``q.matrix`` (column-scaled), ``q.offset``, centre or arc ends (as cosines and sines) and
+    scale, in the parameter vector ``p``; the row bounds as ``lbg``/``ubg``. Which sides of
+    a bound are finite is not part of the key: a missing side is an infinite ``lbg`` or
+    ``ubg``, which IPOPT reads as no bound on that row, so an equality and an inequality on
+    the same functional share an instance. Instances are cached at module level;
+    :func:`build_count` says how many were built, :func:`clear_cache` drops them.
+
+Scaling
+    IPOPT's tolerances are absolute on its (gradient-scaled) NLP, so the decision variable is
+    ``z = [r_x(0), r_y(0), v_x T_w, v_y T_w]`` with ``T_w = max |t_k|`` (the window when
+    ``t_0 = 0``): the velocity becomes the displacement over the window (in L, like the
+    position), the contact is ``r(t) = r(0) + u t / T_w``, and each bound's matrix is
+    ``M diag(1, 1, 1/T_w, 1/T_w)``. Undone on return. The rows are dimensionless (each over
+    its bound's scale; speed: ``S^2 / S_max^2 ~ 1``), so IPOPT's absolute constraint
+    tolerances mean the same for every functional.
+
+Options baked into an instance
+    ``tol``, ``max_iter``, the Hessian, ``bound_relax_factor = 0`` (see the solver's module
+    docstring), silent output, and ``calc_lam_p`` off.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import casadi as ca
+import numpy as np
+
+from . import bound_forms as forms
+
+_CACHE: dict[tuple, tuple[ca.Function, threading.Lock]] = {}
+_CACHE_LOCK = threading.Lock()
+_BUILDS = 0
+
+
+def build_count() -> int:
+    """How many IPOPT instances this process has built (one per cache key, module docstring)."""
+    return _BUILDS
+
+
+def clear_cache() -> None:
+    """Forget every built instance (the build count keeps counting)."""
+    with _CACHE_LOCK:
+        _CACHE.clear()
+
+
+def structure(problem) -> tuple[str, ...]:
+    """The form of every bound, in order: the constraint part of the cache key."""
+    return tuple(forms.form_of(b) for b in problem.bounds)
+
+
+def column_scale(problem) -> np.ndarray:
+    """``D = diag(1, 1, T_w, T_w)``: ``z = D x`` (module docstring, Scaling)."""
+    window = forms.window_of(problem)
+    return np.array([1.0, 1.0, window, window])
+
+
+def parameters(problem) -> np.ndarray:
+    """The parameter vector ``p`` of one Problem, in the layout :func:`_build` expects.
+
+    ``[delays (N*2, row-major), sensors (N*3*2, row-major), t / T_w (N), sigma, c]`` followed
+    by one block per bound (:func:`~constrained_tma.solvers.bound_forms.block`).
+    """
+    scale = column_scale(problem)
+    blocks = [forms.block(b, f, scale, scale[2]) for b, f in zip(problem.bounds, structure(problem))]
+    return np.concatenate([problem.delays.ravel(), problem.sensors.ravel(), problem.times / scale[2],
+                           [problem.sigma, problem.sound_speed], *blocks])
+
+
+def row_limits(problem) -> tuple[np.ndarray, np.ndarray]:
+    """``(lbg, ubg)`` of every row, in order."""
+    lower, upper = [], []
+    for bound, form in zip(problem.bounds, structure(problem)):
+        lo, hi = forms.limits(bound, form)
+        lower += lo
+        upper += hi
+    return np.array(lower, dtype=float), np.array(upper, dtype=float)
+
+
+def _residuals(z, p, samples: int):
+    """Symbolic residuals of eq. (4.3) at the scaled state z, ordered as Problem.residuals."""
+    n = samples
+    delays = ca.reshape(p[: 2 * n], 2, n).T               # (N, 2); casadi reshapes column-major
+    sensors = ca.reshape(p[2 * n: 8 * n], 6, n).T          # (N, 6): [a1x, a1y, a2x, a2y, a3x, a3y]
+    times = p[8 * n: 9 * n]
+    sigma, sound_speed = p[9 * n], p[9 * n + 1]
+    rx = z[0] + times * z[2]
+    ry = z[1] + times * z[3]
+    dist = [ca.sqrt((rx - sensors[:, 2 * i]) ** 2 + (ry - sensors[:, 2 * i + 1]) ** 2) for i in range(3)]
+    f1 = (delays[:, 0] - (dist[1] - dist[0]) / sound_speed) / sigma
+    f2 = (delays[:, 1] - (dist[2] - dist[1]) / sound_speed) / sigma
+    return ca.vec(ca.horzcat(f1, f2).T)                    # interleave: [f1(t0), f2(t0), f1(t1), ...]
+
+
+def _rows(z, p, samples: int, shape: tuple[str, ...]) -> list:
+    """Symbolic rows of every bound, from its block of p (bound_forms.rows)."""
+    out, at = [], 9 * samples + 2
+    for form in shape:
+        data = p[at: at + forms.block_size(form)]
+        at += forms.block_size(form)
+        if form == "free":
+            continue
+        matrix, offset, d = forms.split(form, data)
+        n = forms.u_size(form)
+        u = ca.reshape(matrix, 4, n).T @ z - offset        # row-major M: columns of the reshape
+        out += forms.rows(form, [u[i] for i in range(n)], [d[i] for i in range(d.shape[0])], ca.atan2)
+    return out
+
+
+def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_iterations: int) -> ca.Function:
+    z = ca.SX.sym("z", 4)
+    p = ca.SX.sym("p", 9 * samples + 2 + sum(forms.block_size(f) for f in shape))
+    f = _residuals(z, p, samples)
+    nlp = {"x": z, "p": p, "f": ca.sumsqr(f)}
+    rows = _rows(z, p, samples, shape)
+    g = ca.vertcat(*rows) if rows else ca.SX(0, 1)
+    if rows:
+        nlp["g"] = g
+    options = {
+        "expand": True,
+        "error_on_fail": False,
+        "show_eval_warnings": False,  # a NaN at a trial point is IPOPT's to handle: stay silent
+        "calc_lam_p": False,          # parameter sensitivities are not needed (and warn on NaN)
+        "record_time": True,
+        "print_time": False,
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "ipopt.tol": tol,
+        "ipopt.max_iter": max_iterations,
+        "ipopt.bound_relax_factor": 0.0,
+    }
+    if hessian == "gauss-newton":
+        lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", len(rows))
+        jac = ca.jacobian(f, z)
+        hess = lam_f * 2.0 * (jac.T @ jac)
+        # Curvature of every row but the arcs': atan2's Hessian is indefinite in u for either
+        # sign of the multiplier, and with it IPOPT ran off to a stationary point at infinity.
+        curved = [i for i, form in enumerate(f for f in shape for _ in range(forms.rows_of(f))) if form != "arc"]
+        if curved:
+            hess += ca.hessian(ca.dot(lam_g[curved], g[curved]), z)[0]
+        options["hess_lag"] = ca.Function("nlp_hess_l", [z, p, lam_f, lam_g], [ca.triu(hess)],
+                                          ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    name = "_".join(["ctma_ipopt", str(samples), *(s.replace("-", "") for s in shape)])
+    return ca.nlpsol(name, "ipopt", nlp, options)
+
+
+def _instance(samples: int, shape: tuple[str, ...], options: dict) -> tuple[ca.Function, threading.Lock]:
+    global _BUILDS
+    key = (samples, shape, options["hessian"], float(options["tol"]), int(options["max_iterations"]))
+    with _CACHE_LOCK:
+        if key not in _CACHE:
+            _CACHE[key] = (_build(*key), threading.Lock())
+            _BUILDS += 1
+        return _CACHE[key]
