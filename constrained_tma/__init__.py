@@ -20,6 +20,7 @@ if not (_pathlib.Path(__file__).parent / "solvers").is_dir() and (_checkout / "s
 
 from . import analysis  # noqa: E402 (after the path mapping above)
 from .analysis import crlb, crlb_std, linearized_bias, predicted_speed_error
+from .batch import solve_batch
 from .constraints import Bound, Constraint, UserFunctional, bearing_at, course, offset_at, range_at, speed
 from .dispatch import available_solvers, solve
 from .metrics import PARAMETERS, errors, is_mirror, polar_state
@@ -34,5 +35,5 @@ __all__ = [
     "Case", "PARAMETERS", "analysis", "crlb", "crlb_std", "linearized_bias", "predicted_speed_error",
     "Problem", "Result", "Scenario", "ScenarioError", "Status",
     "available_solvers", "builtin_scenarios", "errors", "is_mirror", "load_scenario",
-    "polar_state", "solve", "__version__",
+    "polar_state", "solve", "solve_batch", "__version__",
 ]
