@@ -75,11 +75,12 @@ Singular points
 
 Stopping
     Success when every constraint is realized to ``feas_rtol`` of its scale and either the
-    linear model predicts a decrease of PI_c below ``rtol * PI_c`` for the full step (checked
-    before the line search: a stationary point, and the round-off floor of a zero-residual
-    problem), or a full step (z = 1) decreased PI_c by less than ``rtol`` relative, or the
-    step is below ``xtol * (1 + |x|)``. A small decrease after halvings is not taken for
-    convergence (it is a crawl, not a stationary point). Otherwise
+    linear model predicts a decrease of PI_c below ``rtol * PI_c`` for the full step (a
+    stationary point; the step is still taken if it decreases PI_c, and the solve stops after
+    it), or a full step (z = 1) decreased PI_c by less than ``rtol`` relative, or the step is
+    below ``xtol * (1 + |x|)``, or no halving decreases PI_c while the step is at round-off
+    (``sqrt(eps) (1 + |x|)``: the floor of a zero-residual problem). A small decrease after
+    halvings is not taken for convergence (it is a crawl, not a stationary point). Otherwise
     ``MAX_ITERATIONS`` after ``max_iterations`` (50, as in the paper), ``INFEASIBLE`` when a
     lambda has reached its cap with its bound still violated, ``STALLED`` when halving
     fails away from a stationary point.
@@ -102,6 +103,9 @@ from constrained_tma.tolerances import ON_BOUND_RTOL
 from .base import Outcome, Solver
 
 SLACKS = ("single-root", "paper")
+# A Gauss-Newton step this small relative to the state that still cannot decrease PI_c is at
+# round-off (the square root of the machine epsilon), not a stall.
+ROUND_OFF_STEP = float(np.sqrt(np.finfo(float).eps))
 
 
 def paper_slack(q: float, lower: float, upper: float) -> tuple[float, float]:
@@ -300,9 +304,7 @@ class _Iteration:
                 break
 
             predicted = float(projected @ projected)  # decrease of the linear model over the full step
-            if feasible and predicted <= options["rtol"] * merit:
-                status = Status.SUCCESS
-                break
+            stationary = feasible and predicted <= options["rtol"] * merit
 
             correct = options["second_order_correction"] and bool(index)
             z, accepted = 1.0, False
@@ -319,7 +321,12 @@ class _Iteration:
                 z *= 0.5
                 self.halvings += 1
             if not accepted:
-                status, detail = Status.STALLED, f"no decrease after {options['max_halvings']} halvings"
+                # No trial point decreases PI_c: converged if the model says so, or if the step
+                # is at round-off (sqrt(eps) relative: a zero-residual problem at its floor).
+                if stationary or (feasible and np.linalg.norm(step) <= ROUND_OFF_STEP * (1.0 + np.linalg.norm(x))):
+                    status = Status.SUCCESS
+                else:
+                    status, detail = Status.STALLED, f"no decrease after {options['max_halvings']} halvings"
                 break
 
             iterations += 1
@@ -332,7 +339,8 @@ class _Iteration:
                     status, detail = Status.INFEASIBLE, "lambda reached its cap"
                     break
                 continue
-            if (change <= options["rtol"] and z == 1.0) or step_norm <= options["xtol"] * (1.0 + np.linalg.norm(x)) or merit_trial == 0.0:
+            if stationary or (change <= options["rtol"] and z == 1.0) or merit_trial == 0.0 \
+                    or step_norm <= options["xtol"] * (1.0 + np.linalg.norm(x)):
                 status = Status.SUCCESS
                 break
 

@@ -63,6 +63,7 @@ from constrained_tma.result import Status
 from constrained_tma.tolerances import ON_BOUND_RTOL
 
 from .base import Outcome
+from .gauss_newton import ROUND_OFF_STEP
 from .stacked import StackedBound, StackedData, curvature_rows, dots, second_order_correction, squares
 
 _TRTRS, = get_lapack_funcs(("trtrs",), (np.zeros((4, 4)), np.zeros(4)))
@@ -223,19 +224,23 @@ class _BatchIteration:
             self.stop(idx[failed == 1], x[failed == 1], Status.NUMERICAL_ERROR, "rank-deficient Jacobian")
             self.stop(idx[failed == 2], x[failed == 2], Status.NUMERICAL_ERROR, "non-finite step")
             predicted = dots(projected)
-            converged = (failed == 0) & ~fallback & feasible & (predicted <= opts["rtol"] * merit)
-            self.stop(idx[converged], x[converged], Status.SUCCESS)
-            keep = (failed == 0) & ~fallback & ~converged
-            idx, x, step, merit, pattern = _keep(keep, idx, x, step, merit, pattern)
+            stationary = feasible & (predicted <= opts["rtol"] * merit)
+            keep = (failed == 0) & ~fallback
+            idx, x, step, merit, pattern, feasible, stationary = _keep(keep, idx, x, step, merit, pattern, feasible,
+                                                                       stationary)
             rows = [_keep(keep, *row) for row in rows]
             if not idx.size:
                 break
 
             trial, f_new, jac_new, merit_new, z, accepted = self.line_search(idx, x, step, merit, rows, pattern)
             lost = ~accepted
-            self.stop(idx[lost], x[lost], Status.STALLED, f"no decrease after {opts['max_halvings']} halvings")
-            idx, x, merit, trial, f, jac, merit_new, z = _keep(accepted, idx, x, merit, trial, f_new, jac_new,
-                                                               merit_new, z)
+            round_off = np.sqrt(dots(step)) <= ROUND_OFF_STEP * (1.0 + np.sqrt(dots(x)))
+            settled = lost & (stationary | (feasible & round_off))
+            self.stop(idx[settled], x[settled], Status.SUCCESS)
+            stalled = lost & ~settled
+            self.stop(idx[stalled], x[stalled], Status.STALLED, f"no decrease after {opts['max_halvings']} halvings")
+            idx, x, merit, trial, f, jac, merit_new, z, stationary = _keep(
+                accepted, idx, x, merit, trial, f_new, jac_new, merit_new, z, stationary)
 
             self.iterations[idx] += 1
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -248,7 +253,7 @@ class _BatchIteration:
                 out = np.flatnonzero(~feasible)
                 capped[out] = self.grow(idx[out], x[out])
             self.stop(idx[capped], x[capped], Status.INFEASIBLE, "lambda reached its cap")
-            done = feasible & (((change <= opts["rtol"]) & (z == 1.0))
+            done = feasible & (stationary | ((change <= opts["rtol"]) & (z == 1.0))
                                | (step_norm <= opts["xtol"] * (1.0 + np.sqrt(dots(x)))) | (merit_new == 0.0))
             self.stop(idx[done], x[done], Status.SUCCESS)
             limit = self.iterations[idx] >= opts["max_iterations"]

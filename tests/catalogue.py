@@ -8,8 +8,10 @@ the constrained optimum is not the truth.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import constrained_tma as ctma
+from constrained_tma import solvers
 
 # Geometries beyond the paper's figure 3: off-broadside bearings, crossing and closing
 # courses, port side, several ranges and sample counts. Bearings are true (clockwise from
@@ -72,3 +74,16 @@ def recovered(x, truth, rtol: float = RECOVERY_RTOL) -> bool:
     x, truth = np.asarray(x), np.asarray(truth)
     return bool(np.linalg.norm(x[:2] - truth[:2]) <= rtol * np.linalg.norm(truth[:2])
                 and np.linalg.norm(x[2:] - truth[2:]) <= rtol * np.linalg.norm(truth[2:]))
+
+
+def solver_param(name: str, *values, known: str | None = None, raises=None, **kwargs):
+    """A pytest param for one solver: skipped with the install hint when the solver is not
+    installed (never silently absent), a strict xfail with ``known`` as its reason (and, with
+    ``raises``, only that exception type counts as the expected failure)."""
+    marks = []
+    if not solvers.is_installed(name):
+        hint = solvers.REGISTRY[name][3]
+        marks.append(pytest.mark.skip(reason=f"solver {name!r} is not installed: pip install {hint}"))
+    if known:
+        marks.append(pytest.mark.xfail(strict=True, reason=known, raises=raises))
+    return pytest.param(name, *values, marks=marks, id="-".join(str(v) for v in (name, *values)), **kwargs)

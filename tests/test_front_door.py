@@ -89,4 +89,24 @@ def test_success_beyond_the_feasibility_tolerance_is_downgraded(problem, monkeyp
     monkeypatch.setattr(impl, "run", lambda p, x0, o: Outcome(truth, ctma.Status.SUCCESS, 1, 1))
     bounded = problem.with_speed_bounds(0.0, 0.005)          # the truth's speed 0.01 violates it
     res = ctma.solve(bounded, "gauss-newton")
-    assert res.status is ctma.Status.INFEASIBLE and res.max_violation == pytest.approx(0.005)
+    # max_violation is dimensionless: violation 0.005 L/s over the speed scale S_max = 0.005 L/s;
+    # extras["violations"] gives it per label in the constraint's own unit.
+    assert res.status is ctma.Status.INFEASIBLE and res.max_violation == pytest.approx(1.0)
+    assert res.extras["violations"] == {"speed": pytest.approx(0.005)}
+
+
+def test_violations_are_reported_per_label_over_each_scale(problem, monkeypatch):
+    impl = solvers.get_solver("gauss-newton")
+    from constrained_tma.solvers.base import Outcome
+
+    truth = straight_scenario("paper-fig3").truth()      # speed 0.01 L/s, course 45 deg
+    monkeypatch.setattr(impl, "run", lambda p, x0, o: Outcome(truth, ctma.Status.SUCCESS, 1, 1))
+    bounded = problem.with_constraints(ctma.Constraint(ctma.speed(), 0.0, 0.02),
+                                       ctma.Constraint(ctma.course(), 50.0, 60.0, label="heading band"))
+    res = ctma.solve(bounded, "gauss-newton")
+    # speed feasible; course 5 deg below the arc, over the angular scale of 1 deg
+    assert res.status is ctma.Status.INFEASIBLE and res.max_violation == pytest.approx(5.0)
+    assert res.extras["violations"] == {"speed": 0.0, "heading band": pytest.approx(5.0)}
+    feasible = problem.with_constraints(ctma.Constraint(ctma.course(), 40.0, 50.0))
+    res = ctma.solve(feasible, "gauss-newton")
+    assert res.success and res.max_violation == 0.0 and res.extras["violations"] == {"course": 0.0}

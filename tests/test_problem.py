@@ -63,9 +63,10 @@ def test_problem_is_frozen_and_rejects_non_finite_input():
 def test_speed_bounds_are_validated_and_replaced():
     p = straight_scenario("paper-fig3").realize().problem
     q = p.with_speed_bounds(0.0, 0.03)
-    assert q.speed_bounds == (0.0, 0.03) and q.is_bounded and not q.is_equality
-    assert q.with_speed_bounds(None).speed_bounds is None
-    assert p.with_speed_bounds(0.01, 0.01).is_equality
+    assert q.speed_bounds == (0.0, 0.03) and q.is_bounded and not any(b.is_equality for b in q.bounds)
+    assert q.with_speed_bounds(None).speed_bounds is None and not q.with_speed_bounds(None).is_bounded
+    equality = p.with_speed_bounds(0.01, 0.01)
+    assert [b.label for b in equality.bounds] == ["speed"] and equality.bounds[0].is_equality
     with pytest.raises(ValueError, match="S_min <= S_max"):
         p.with_speed_bounds(0.02, 0.01)
     with pytest.raises(ValueError, match=">= 0"):

@@ -11,13 +11,15 @@ import numpy as np
 import pytest
 
 import constrained_tma as ctma
-from catalogue import BOUNDS, STRAIGHT, figure_scenario, near, recovered, straight_problems
+from catalogue import BOUNDS, STRAIGHT, figure_scenario, near, recovered, solver_param, straight_problems
 from constrained_tma import solvers
 
 CONSTRAINED = [name for name in solvers.names() if name != "scipy-lsq"]
 
 # Tolerances (next to the cases).
-FEASIBILITY_RTOL = 1e-6      # of S_max: the front door's acceptance rule
+# max_violation is dimensionless (violation over each constraint's scale; speed: S_max): the
+# front door's acceptance rule.
+FEASIBILITY_RTOL = ctma.tolerances.FEASIBILITY_RTOL
 COST_RTOL = 1e-6             # relative to the best cost any solver reached on the case
 # Position agreement with the best solver: 1e-4 L, looser on the rotation grid, whose
 # fixed-speed problem has a flat valley in (course, range): there costs agree to 1e-10 while
@@ -26,12 +28,10 @@ POSITION_ATOL = {"distortion": 1e-4, "rotation": 1e-3}
 
 # Known departures, each a strict xfail so a change of behaviour shows up.
 KNOWN_STRAIGHT = {
-    # ipopt's exact Hessian is indefinite at the fix; its inertia-corrected first steps cross
-    # the array axis to the mirror solution (zero residual too).
-    ("ipopt", "short-range", "unconstrained"): "ipopt jumps to the mirror solution",
-    ("ipopt", "short-range", "inequality"): "ipopt jumps to the mirror solution",
+    # ipopt's first steps from the fix cross the array axis to the mirror solution (zero
+    # residual too). Since its default Gauss-Newton Hessian and phase one, only
+    # short-range "upper" still does; unconstrained, inequality and forward-quarter equality pass.
     ("ipopt", "short-range", "upper"): "ipopt jumps to the mirror solution",
-    ("ipopt", "forward-quarter", "equality"): "ipopt jumps to the mirror solution",
 }
 # With the truth exactly on a bound (modes "upper" and "lower": the unconstrained optimum sits on
 # the boundary with a zero multiplier) IPOPT's interior-point iterates stop ~1e-5 short of it.
@@ -39,30 +39,17 @@ KNOWN_STRAIGHT.update({("ipopt", case, mode): "ipopt: degenerate active bound, s
                        for case in ("forward-quarter", "aft-crossing", "closing", "port-side", "forward-60")
                        for mode in ("upper", "lower")})
 KNOWN_STRAIGHT[("ipopt", "short-range", "lower")] = "ipopt: degenerate active bound, stops ~1e-5 relative off"
-KNOWN_PERTURBED = {
-    # The step-halving Gauss-Newton crawls in the fixed-speed valley (solvers/gauss_newton.py).
-    ("gauss-newton", "rotation", 1.0, "equality"): "gauss-newton: MAX_ITERATIONS in the fixed-speed valley",
-    ("gauss-newton", "rotation", 2.0, "equality"): "gauss-newton: MAX_ITERATIONS in the fixed-speed valley",
-    ("gauss-newton", "rotation", 8.0, "equality"): "gauss-newton: MAX_ITERATIONS in the fixed-speed valley",
-    ("ipopt", "rotation", 0.25, "equality"): "ipopt: a local minimum 10% above the best cost",
-    ("ipopt", "rotation", 2.0, "equality"): "ipopt: the mirror solution (same cost, other side of the array)",
-}
-
-
-def solver_param(name: str, *values, known: str | None = None, **kwargs):
-    marks = []
-    if not solvers.is_installed(name):
-        marks.append(pytest.mark.skip(reason=f"solver {name!r} is not installed: pip install {solvers.REGISTRY[name][3]}"))
-    if known:
-        marks.append(pytest.mark.xfail(strict=True, reason=known))
-    return pytest.param(name, *values, marks=marks, id="-".join(str(v) for v in (name, *values)), **kwargs)
+# (gauss-newton's crawl in the fixed-speed valley of the rotation grid is gone with its curvature
+# rows; ipopt's local minimum at 0.25 and mirror at 2.0 with its Gauss-Newton Hessian.)
+KNOWN_PERTURBED: dict = {}
 
 
 def start_for(problem, truth):
     """Modes with S_min > 0 start near the truth: at the fix v = 0 a binding lower bound has no
     usable gradient, and the straight-array problem with the speed held up has other local
-    minima (e.g. course 255 instead of 45 at forward-60) that some solvers reach from there."""
-    if problem.speed_bounds and problem.speed_bounds[0] > 0.0:
+    minima (e.g. course 255 instead of 45 at forward-60) that some solvers reach from there.
+    ``problem.speed_bounds`` is ``(S_min, S_max)`` of the speed constraint (None -> 0 / inf)."""
+    if problem.speed_bounds is not None and problem.speed_bounds[0] > 0.0:
         return near(truth)
     return problem.x0
 
@@ -102,7 +89,7 @@ def test_constrained_solvers_reach_the_same_optimum(solver, model, amplitude, fr
     problem, results, best = perturbed_results(model, amplitude, frequency, mode)
     res = results[solver]
     assert res.success, res.message
-    assert res.max_violation <= FEASIBILITY_RTOL * problem.speed_bounds[1]
+    assert res.max_violation <= FEASIBILITY_RTOL
     assert not ctma.is_mirror(res.x, problem)
     assert (res.cost - best.cost) <= COST_RTOL * best.cost, f"cost gap {(res.cost - best.cost) / best.cost:.1e}"
     assert np.linalg.norm(res.x[:2] - best.x[:2]) <= POSITION_ATOL[model]
