@@ -248,12 +248,20 @@ def cmd_reproduce(args) -> int:
     sweeps_s = time.perf_counter() - tic
     import pandas as pd
 
+    # The report and figures cover every solver the tables hold (an earlier run into the same
+    # folder with another --solver included), not only this run's.
+    held = {name: read_table(out_dir / f"{name}.parquet") for name in tables}
+    every = list(dict.fromkeys([*solvers, *(s for t in held.values() for s in pd.unique(t["solver"]))]))
+    others = [s for s in every if s not in solvers]
+    if others:
+        _say(f"note: {out_dir} also holds rows of {', '.join(others)}: reported beside {', '.join(solvers)}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        paths = figures.save_figures(pd.concat(tables.values(), ignore_index=True), out_dir, solvers=solvers)
+        paths = figures.save_figures(pd.concat(held.values(), ignore_index=True), out_dir, solvers=every,
+                                     scenarios={s.name: s for s in scenarios})
     for warning in caught:
         _say(f"note: {warning.message}")
-    report = write_report(tables, out_dir, paths)
+    report = write_report(held, out_dir, paths, scenarios={s.name: s for s in scenarios})
     rows = [[name, len(tables[name]), int((~tables[name]["success"]).sum()), seconds[name]] for name in tables]
     print(format_table(["scenario", "rows", "failed", "wall time [s]"], rows))
     shares = harness.time_shares(pd.concat(tables.values(), ignore_index=True))

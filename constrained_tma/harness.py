@@ -13,6 +13,12 @@ constraint's bounds (L/s) in ``speed_min``/``speed_max`` (NaN without one), and 
 solver's ``max_violation`` as the Problem recomputes it: the largest violation over each
 constraint's scale (dimensionless).
 
+Errors are taken on the contact's known side (:func:`constrained_tma.metrics.errors`: an exact
+mirror is reflected back, and still flagged in ``mirror``). Range and bearing depend on the
+reference time: ``err_range``/``err_bearing`` are at t = 0 (the contract), and
+``err_range_end``/``err_bearing_end`` (with the truth's ``true_range_end``/``true_bearing_end``)
+at the last sample time, the end of the window.
+
 Seeds come from ``numpy.random.SeedSequence([sweep_seed, run])``: a row depends on its key
 alone, never on the executor, the batching or the order of completion. The noise levels of a
 run share its draws (scaled by the level), so levels compare like with like.
@@ -50,6 +56,8 @@ __all__ = ["Batch", "Realization", "batch_size", "check_solvers", "coarsen", "de
 MAX_BATCH = 16
 BATCHES_PER_WORKER = 4
 _NAN4 = np.full(4, np.nan)
+# Parameters that depend on the reference time; the table has them at t = 0 and at the end.
+END_PARAMETERS = ("range", "bearing")
 
 
 def realization_seed(seed: int, run: int) -> np.random.SeedSequence:
@@ -152,15 +160,22 @@ def _finite(x) -> bool:
 
 
 def _geometry_columns(x, truth, problem) -> dict:
-    """Estimate and truth as state and polar columns, signed errors and the mirror flag."""
+    """Estimate and truth as state and polar columns, signed errors (range and bearing at t = 0
+    and at the last sample, ``*_end``) and the mirror flag."""
     have_x, have_truth = problem is not None and _finite(x), problem is not None and _finite(truth)
-    est = polar_state(x, problem) if have_x else dict.fromkeys(PARAMETERS, math.nan)
-    true = polar_state(truth, problem) if have_truth else dict.fromkeys(PARAMETERS, math.nan)
-    err = errors(x, truth, problem) if have_x and have_truth else dict.fromkeys(PARAMETERS, math.nan)
+    nan = dict.fromkeys(PARAMETERS, math.nan)
+    end = float(problem.times[-1]) if problem is not None else math.nan
+    est = polar_state(x, problem) if have_x else nan
+    true = polar_state(truth, problem) if have_truth else nan
+    true_end = polar_state(truth, problem, at=end) if have_truth else nan
+    err = errors(x, truth, problem) if have_x and have_truth else nan
+    err_end = errors(x, truth, problem, at=end) if have_x and have_truth else nan
     return {**_state("x", x), **_state("true", truth),
             **{f"est_{p}": est[p] for p in PARAMETERS}, **{f"true_{p}": true[p] for p in PARAMETERS},
             **{f"err_{p}": err[p] for p in PARAMETERS},
-            "mirror": bool(have_x and is_mirror(x, problem))}
+            "mirror": bool(have_x and is_mirror(x, problem)),
+            **{f"true_{p}_end": true_end[p] for p in END_PARAMETERS},
+            **{f"err_{p}_end": err_end[p] for p in END_PARAMETERS}}
 
 
 def _scalar(value) -> float:

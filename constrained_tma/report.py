@@ -1,4 +1,5 @@
-"""The comparison report (report.md): environment, per-scenario solver tables, figure links.
+"""The comparison report (report.md): environment, the paper's claims with verdicts, per-scenario
+solver tables, Monte Carlo intervals, figure links.
 
 Statistics come from the long sweep table (one row per scenario, solver, mode, frequency,
 amplitude, noise level and run). Each scenario's section opens with its modes and the
@@ -25,9 +26,11 @@ import numpy as np
 import pandas as pd
 
 from . import theory
+from .report_sections import claims_section, monte_carlo_section
 from .figures import FIGURES, RATIO_FIGURE, ratio_stem
 from .metrics import PARAMETERS
 from .scenario import UNCONSTRAINED, Scenario
+from .storage import KEY
 
 __all__ = ["TIME_SHIFT_MS", "COST_GAP_TOL", "COST_FLOOR", "shifted_geometric_mean", "cost_gaps", "mode_constraints",
            "modes_table", "summarize", "failures", "markdown_table", "efficiency_tables", "environment", "write_report"]
@@ -41,7 +44,8 @@ COST_GAP_TOL = 1e-6
 # Denominator floor of the relative cost gap: a noise-free, unperturbed task has a zero minimum.
 COST_FLOOR = 1e-12
 UNITS = {"range": "L", "bearing": "deg", "speed": "L/s", "course": "deg"}
-TASK_KEYS = ("scenario", "mode", "frequency", "amplitude", "run")
+# A task is the sweep table's key less the solver: every sweep axis (noise level included).
+TASK_KEYS = tuple(k for k in KEY if k != "solver")
 LIBRARIES = ("numpy", "scipy", "casadi", "qpsolvers", "clarabel", "cvxpy", "matplotlib", "pandas")
 MISSING = "n/a"
 VIOLATION = "max violation (scaled)"  # violation over each constraint's scale, dimensionless
@@ -60,8 +64,10 @@ def cost_gaps(table: pd.DataFrame) -> pd.Series:
     """Relative cost gap of each successful row to the best successful solver on its task.
 
     ``(cost - c_min) / max(c_min, COST_FLOOR)`` with ``c_min`` the least cost over solvers for
-    the same scenario, mode, frequency, amplitude and run; NaN for failed rows, whose cost at
-    an unconverged or infeasible point is no candidate for the minimum.
+    the same task: every key column but the solver (:data:`TASK_KEYS`: scenario, mode,
+    frequency, amplitude, noise level, run), so costs of different noise levels, whose
+    residuals are in units of their own noise, are never compared. NaN for failed rows, whose
+    cost at an unconverged or infeasible point is no candidate for the minimum.
     """
     ok = table["success"].astype(bool)
     keys = [k for k in TASK_KEYS if k in table.columns]
@@ -277,6 +283,7 @@ def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path,
               "### Accuracy (successful rows)", "", markdown_table(summary[accuracy]), ""]
     if scenario is not None:
         lines += _efficiency_section(table, scenario)
+    lines += monte_carlo_section(table)
     if figures:
         lines += ["### Figures", "", *_figure_links(figures, out_dir), ""]
     return lines
@@ -285,9 +292,11 @@ def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path,
 def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
                  scenarios: dict[str, Scenario] | None = None) -> Path:
     """Write ``out_dir/report.md`` for the sweep tables keyed by scenario name; link the figures
-    (paths made relative to ``out_dir``). A table of a straight-array scenario gets an efficiency
-    section, its bounds computed from ``scenarios[name]`` (default: the built-in scenario of that
-    name, if it describes the table). Returns the report's path."""
+    (paths made relative to ``out_dir``). The tables of the paper's scenarios (``fig4`` ...
+    ``fig8``) give the "Paper claims" section (:mod:`constrained_tma.claims`); a table with
+    several runs per grid point gets the Monte Carlo intervals; a table of a straight-array
+    scenario gets an efficiency section, its bounds computed from ``scenarios[name]`` (default:
+    the built-in scenario of that name, if it describes the table). Returns the report's path."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     env = environment()
@@ -301,9 +310,9 @@ def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
              "- RMS error: sqrt(mean(err^2)) of the signed errors, range in L, bearing in deg, speed in L/s, "
              "course in deg.",
              "- cost gap: (cost - c_min) / max(c_min, "
-             f"{COST_FLOOR:g}), c_min the least cost of any successful solver on the same scenario, mode, "
-             f"frequency, amplitude and run; `gaps > {COST_GAP_TOL:g}` counts tasks where the solver most "
-             "likely stopped in another local minimum (0 by definition when only one solver ran).",
+             f"{COST_FLOOR:g}), c_min the least cost of any successful solver on the same task (scenario, "
+             f"mode, frequency, amplitude, noise level and run); `gaps > {COST_GAP_TOL:g}` counts tasks where the "
+             "solver most likely stopped in another local minimum (0 by definition when only one solver ran).",
              "- mirrors: successful estimates on the other side of the array axis than the contact.",
              "- constraints: each mode's bounds on the estimate (eq. 4.8) in absolute units, from the "
              "scenario's settings relative to the truth (speed, course, range and bearing at a sample time, "
@@ -311,6 +320,7 @@ def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
              f"- {VIOLATION}: largest violation of any of the mode's constraints over that constraint's scale "
              "(dimensionless: speed over S_max, range over its largest bound, angles over 1 deg; "
              "`constrained_tma.constraints`); 0 for the unconstrained mode.", ""]
+    lines += claims_section(tables, scenarios)
     groups = _figure_groups(figure_paths, tables)
     for name, table in tables.items():
         lines += _scenario_section(name, table, groups.pop(name, []), out_dir,

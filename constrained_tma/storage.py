@@ -27,6 +27,11 @@ Table versions
     resumed: the sweep is refused with a message to re-run into a new output. A version-1
     *table file* still reads: its ``constraints`` are filled from ``speed_min``/``speed_max``
     (speed was the only constraint then), and its ``max_violation`` stays in L/s.
+
+    The columns ``true_range_end``, ``true_bearing_end``, ``err_range_end`` and
+    ``err_bearing_end`` (range and bearing at the last sample time) came later within version 2;
+    a table written before them reads with NaN there, and the report's claims at the end of the
+    window say "not evaluated".
 """
 
 from __future__ import annotations
@@ -49,6 +54,7 @@ TABLE_VERSION = 2
 # The sweep table's columns (the shared contract, common brief) and their dtypes.
 _STATE = ("rx", "ry", "vx", "vy")
 _POLAR = ("range", "bearing", "speed", "course")
+_END = ("range", "bearing")  # at the last sample time (the end of the window) as well as at t = 0
 COLUMNS: dict[str, str] = {
     "scenario": "str", "solver": "str", "mode": "str", "frequency": "float64", "amplitude": "float64",
     "delay_std_s": "float64", "run": "int64", "seed": "int64", "phase_deg": "float64",
@@ -59,6 +65,7 @@ COLUMNS: dict[str, str] = {
     **{f"est_{p}": "float64" for p in _POLAR}, **{f"true_{p}": "float64" for p in _POLAR},
     **{f"err_{p}": "float64" for p in _POLAR},
     "mirror": "bool", "lambda": "float64", "qp_iterations": "float64",
+    **{f"true_{p}_end": "float64" for p in _END}, **{f"err_{p}_end": "float64" for p in _END},
 }
 SUFFIXES = (".parquet", ".csv")
 PROVENANCE = "provenance.json"

@@ -7,6 +7,8 @@ Used by the report and the figures (figure-8 means, figure-9 ratios). Seeded thr
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy import stats
 
@@ -28,9 +30,23 @@ def mean_ci(values, level: float = LEVEL, resamples: int = RESAMPLES, seed: int 
         return float("nan"), float("nan")
     if np.all(values == values[0]):
         return float(values[0]), float(values[0])
-    res = stats.bootstrap((values,), np.mean, confidence_level=level, n_resamples=resamples,
-                          method="percentile", random_state=np.random.default_rng(seed))
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return _percentile_interval((values,), np.mean, False, level, resamples, seed)
+
+
+def _percentile_interval(samples, statistic, paired: bool, level: float, resamples: int, seed: int):
+    """The percentile interval of the bootstrap distribution, ignoring resamples whose statistic
+    is undefined (a resample of one repeated pair gives a variance ratio 0/0): scipy's own
+    interval would be NaN then. Every resample equal (an inactive bound: constrained errors are
+    the unconstrained ones) is no warning here: the interval is that value."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+        res = stats.bootstrap(samples, statistic, paired=paired, vectorized=True, confidence_level=level,
+                              n_resamples=resamples, method="percentile", random_state=np.random.default_rng(seed))
+    distribution = np.asarray(res.bootstrap_distribution, dtype=float)
+    if not np.any(np.isfinite(distribution)):
+        return float("nan"), float("nan")
+    low, high = np.nanpercentile(distribution, [50.0 * (1.0 - level), 50.0 * (1.0 + level)])
+    return float(low), float(high)
 
 
 def ratio_ci(numerator, denominator, statistic=np.mean, paired: bool = True, level: float = LEVEL,
@@ -54,6 +70,4 @@ def ratio_ci(numerator, denominator, statistic=np.mean, paired: bool = True, lev
         with np.errstate(divide="ignore", invalid="ignore"):
             return statistic(a, axis=axis) / statistic(b, axis=axis)
 
-    res = stats.bootstrap((num, den), ratio, paired=paired, vectorized=True, confidence_level=level,
-                          n_resamples=resamples, method="percentile", random_state=np.random.default_rng(seed))
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+    return _percentile_interval((num, den), ratio, paired, level, resamples, seed)

@@ -303,3 +303,34 @@ def test_reproduce_quick_writes_tables_figures_and_report(tmp_path, capsys):
     assert "gauss-newton" in stdout and "share" in stdout
     with open(out / "fig8.parquet.parts" / "provenance.json", "rb") as f:
         assert json.load(f)["scenario"]["sweep"]["runs"] == 5
+    report = (out / "report.md").read_text()
+    assert "## Paper claims" in report and "| # | claim | paper | measured | verdict |" in report
+    assert "### Monte Carlo uncertainty" in report
+
+
+def test_reproduce_into_a_folder_reports_every_solver_it_holds(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("matplotlib")
+    from constrained_tma import figures
+
+    drawn = []  # what reproduce asks the figures for (drawing itself is tested in test_figures)
+    monkeypatch.setattr(figures, "save_figures", lambda table, out_dir, solvers=None, **kw:
+                        drawn.append((set(table["solver"]), list(solvers))) or [])
+    out = tmp_path / "results"
+    args = ["reproduce", "--quick", "--solver", "gauss-newton", "--out", out, "--workers", "1", "--quiet"]
+    assert run_cli(capsys, *args)[0] == 0
+    # Rows of another solver already in the store (as an earlier run with --solver sqp-box leaves them):
+    # copied from gauss-newton's, so no solver runs; the rerun with --solver gauss-newton solves nothing.
+    for name in ("fig6", "fig8"):
+        rows = storage.read_table(out / f"{name}.parquet").assign(solver="sqp-box")
+        rows.to_parquet(out / f"{name}.parquet.parts" / "part-99999999999999999999-1.parquet", index=False)
+    code, stdout, err = run_cli(capsys, *args)
+    assert code == 0, err
+    assert "also holds rows of sqp-box" in err
+    report = (out / "report.md").read_text()
+    for name in ("fig6", "fig8"):
+        text = report[report.index(f"## Scenario `{name}`"):]
+        text = text[:text.find("\n## ", 1)]
+        assert "solvers: gauss-newton, sqp-box" in text
+    assert "Verdicts by solver" in report and "| # | gauss-newton | sqp-box |" in report
+    assert drawn == [({"gauss-newton"}, ["gauss-newton"]), ({"gauss-newton", "sqp-box"}, ["gauss-newton", "sqp-box"])]
+    assert set(storage.read_table(out / "fig6.parquet")["solver"]) == {"gauss-newton", "sqp-box"}

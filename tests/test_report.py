@@ -283,3 +283,100 @@ def test_efficiency_table_matches_recomputed(tmp_path, given):
 def test_no_efficiency_section_with_mismodelling(written):
     path, _, _, _ = written
     assert "Efficiency against" not in path.read_text()  # fig6: distortion, no bound applies
+
+
+# -- cost gaps per task: every sweep axis ---------------------------------------------------
+def test_cost_gaps_of_one_solver_over_two_noise_levels_are_zero():
+    data = ctma.load_scenario("fig6").to_dict()
+    data["sampling"]["samples"] = 30
+    data["constraint"] = []
+    data["sweep"].update(frequency=[0.5, 2.0], amplitude=[1e-3], runs=2, delay_std_s=[1e-5, 5e-5])
+    from constrained_tma import harness
+
+    table = harness.sweep(ctma.Scenario.from_dict(data), ["gauss-newton"])
+    assert set(table["delay_std_s"]) == {1e-5, 5e-5} and table["success"].all()
+    # The costs of the two levels differ (each level's residuals are in its own noise's units), so a
+    # grouping without the noise axis would see "local minima" in a sweep of one solver.
+    keys = ["frequency", "amplitude", "run"]
+    across = (table["cost"] - table.groupby(keys)["cost"].transform("min")) / table["cost"]
+    assert (across > report.COST_GAP_TOL).sum() == len(table) // 2
+    summary = report.summarize(table)
+    assert summary["gaps > 1e-06"].tolist() == [0] and summary["max cost gap"].tolist() == [0.0]
+    assert (report.cost_gaps(table) == 0.0).all()
+
+
+# -- the claims table and the Monte Carlo intervals -------------------------------------------
+def claim_tables(solvers=("gauss-newton",)):
+    from test_claims import both, bump, monte_carlo_table, speed_table
+
+    tables = {"fig4": speed_table("fig4", {1e-3: bump, -1e-3: bump}), "fig5": speed_table("fig5", {5e-3: bump}),
+              **both({"equality": lambda f: {"speed": 0.0, "range": 0.5}, "inequality": lambda f: {}}),
+              "fig8": monte_carlo_table(lambda f: 0.7 * bump(f))}
+    solved = dict(status="SUCCESS", message="", iterations=5, evaluations=6, solve_time=1e-3, cost=1.0,
+                  max_violation=0.0, mirror=False, seed=0)
+    return {name: pd.concat([t.assign(solver=s, **solved) for s in solvers], ignore_index=True)
+            for name, t in tables.items()}
+
+
+def claims_part(text: str) -> str:
+    start = text.index("## Paper claims")
+    return text[start:text.index("\n## ", start + 1)]
+
+
+def test_report_shows_the_claims_table_with_the_verdicts_of_the_rules(tmp_path):
+    from constrained_tma import claims
+
+    tables = claim_tables()
+    text = report.write_report(tables, tmp_path).read_text()
+    part = claims_part(text)
+    assert text.index("## Paper claims") < text.index("## Scenario `fig4`")
+    (shown,) = parse_tables(part)
+    assert part.count("| # | claim | paper | measured | verdict |") == 1
+    expected = claims.evaluate(tables, "gauss-newton")
+    assert [r["#"] for r in shown] == [c.number for c in expected]
+    assert {r["#"]: r["verdict"] for r in shown} == {c.number: c.verdict for c in expected}
+    assert all(r["verdict"] in claims.VERDICTS for r in shown)
+    verdicts = {r["#"]: r["verdict"] for r in shown}
+    assert verdicts["1"] == verdicts["2"] == "reproduced"       # 78.74 L; bump peaks at 3 S_true, f_n = 1
+    assert verdicts["5"] == "not evaluated"                     # fig5 holds no -theta0
+    assert "Verdicts by solver" not in part
+
+
+def test_report_lists_the_verdicts_of_every_solver(tmp_path):
+    tables = claim_tables(("gauss-newton", "sqp-box"))
+    part = claims_part(report.write_report(tables, tmp_path).read_text())
+    main, by_solver = parse_tables(part)
+    assert list(by_solver[0]) == ["#", "gauss-newton", "sqp-box"]
+    assert [r["gauss-newton"] for r in by_solver] == [r["verdict"] for r in main]
+    assert [r["sqp-box"] for r in by_solver] == [r["verdict"] for r in main]  # the same rows
+
+
+def test_report_shows_monte_carlo_intervals_with_runs(tmp_path):
+    from test_claims import RUNS
+
+    tables = claim_tables()
+    full = report.write_report(tables, tmp_path).read_text()
+    text = section(full, "fig8")
+    assert "### Monte Carlo uncertainty (95% CI, percentile bootstrap)" in text
+    assert "Monte Carlo uncertainty" not in section(full, "fig4")     # one run per grid point
+    (intervals,) = [t for t in parse_tables(text) if t and "9a 95% CI" in t[0]]
+    fig8 = tables["fig8"]
+    assert len(intervals) == 3 * fig8["frequency"].nunique()
+    for printed in intervals:
+        assert printed["runs"] == str(RUNS)
+        if printed["mode"] == "unconstrained":
+            assert printed["pairs"] == printed["9a 95% CI"] == "-"
+            rows = fig8[(fig8["mode"] == "unconstrained") & np.isclose(fig8["frequency"], float(printed["f_n"]),
+                                                                       rtol=1e-3)]
+            rel = (rows["est_speed"] / rows["true_speed"] - 1.0).to_numpy()
+            assert float(printed["mean speed error / S_true (8)"]) == pytest.approx(rel.mean(), rel=PRINT_RTOL,
+                                                                                    abs=1e-6)
+            low, high = (float(v) for v in printed["8 95% CI"].strip("[]").split(", "))
+            half = 1.96 * rel.std(ddof=1) / math.sqrt(len(rel))   # normal theory: the bootstrap is close
+            assert low < rel.mean() < high and (high - low) / 2 == pytest.approx(half, rel=0.35)
+        else:  # constrained range errors are half the unconstrained ones, run by run
+            assert printed["pairs"] == str(RUNS)
+            assert float(printed["mean range error ratio (9a)"]) == pytest.approx(0.5)
+            assert float(printed["range error variance ratio (9b)"]) == pytest.approx(0.25)
+            assert printed["9a 95% CI"] == "[0.5, 0.5]" and printed["9b 95% CI"] == "[0.25, 0.25]"
+    assert "gauss-newton, equality: intervals holding 1 (no difference shown at 95%): 9a 0 of 25, 9b 0 of 25" in text

@@ -30,3 +30,16 @@ def test_paired_ratio_interval_covers_the_true_ratio_about_95_percent():
         lo, hi = ratio_ci(num, den, resamples=500, seed=int(rng.integers(1 << 31)))
         covered += lo <= 0.5 <= hi
     assert 0.88 <= covered / 200 <= 0.99
+
+
+def test_variance_ratio_interval_with_few_runs_is_defined():
+    """Five pairs: some resamples repeat one pair (variance 0/0); the interval ignores them."""
+    rng = np.random.default_rng(3)
+    den = rng.normal(0.0, 1.0, size=5)
+    num = 0.5 * den + rng.normal(0.0, 0.05, size=5)
+
+    def variance(a, axis=-1):
+        return np.var(a, axis=axis, ddof=1)
+
+    lo, hi = ratio_ci(num, den, statistic=variance)
+    assert np.isfinite(lo) and np.isfinite(hi) and lo <= hi
