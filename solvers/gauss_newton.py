@@ -60,8 +60,8 @@ Second-order correction (``second_order_correction``, default on; not in the pap
 The paper's iteration
     ``slack="paper", curvature=False, second_order_correction=False``. Successes of 61 (median
     iterations), paper -> default, ``python benchmarks/gauss_newton_study.py``: figure 6a
-    59 (27) -> 61 (8); figure 7a 25 (42) -> 61 (9), the paper's 36 failures ending with lambda
-    at its cap; a figure-8 Monte Carlo subset 17 (42) -> 36 (7) of 36; speed + known side and
+    59 (28) -> 61 (9); figure 7a 25 (42) -> 61 (10), the paper's 36 failures ending with lambda
+    at its cap; a figure-8 Monte Carlo subset 17 (42) -> 36 (8) of 36; speed + known side and
     speed + course arc on the figure-7 grid 79 -> 122 of 122. Inequality grids (6b, 7b): no
     change, 61 of 61.
 
