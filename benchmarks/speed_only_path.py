@@ -1,13 +1,14 @@
 """Benchmark: the speed-only path, comparable across versions of the toolkit.
 
-    python benchmarks/speed_only_path.py [--repeats 3]
+    python benchmarks/speed_only_path.py [--repeats 3] [--solvers NAME ...] [--scenario fig6]
 
-On the figure-6 grid (61 frequencies, d/L = 1e-3), per solver and mode (unconstrained, equality,
-inequality), the median over the grid of the fastest of ``--repeats`` solves, in ms and as a
-ratio to a plain ``scipy.optimize.least_squares(method="trf")`` call on the same residuals, timed
-in the same run (code that does not change between versions of this project, so the ratios of
-two versions, each run on its own, can be compared on a shared machine). Uses only the public
-API that every version has: run it with each version installed to compare them.
+On the figure-6 grid (61 frequencies, d/L = 1e-3; ``--scenario fig7`` for figure 7's), per
+solver and mode (unconstrained, equality, inequality), the median over the grid of the fastest
+of ``--repeats`` solves, in ms and as a ratio to a plain ``scipy.optimize.least_squares(
+method="trf")`` call on the same residuals, timed in the same run (code that does not change
+between versions of this project, so the ratios of two versions, each run on its own, can be
+compared on a shared machine). Uses only the public API that every version has: run it with
+each version installed to compare them.
 """
 
 from __future__ import annotations
@@ -35,8 +36,9 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--solvers", nargs="+", default=None)
+    parser.add_argument("--scenario", default="fig6", help="a scenario with a frequency grid (fig6, fig7)")
     args = parser.parse_args(argv)
-    scenario = ctma.load_scenario("fig6")
+    scenario = ctma.load_scenario(args.scenario)
     cases = [scenario.realize(frequency=f) for f in scenario.frequencies]
     solvers = args.solvers or ctma.available_solvers()
     for name in solvers:  # imports and IPOPT builds before timing

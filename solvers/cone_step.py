@@ -26,6 +26,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import sparse
 
+from .linalg4 import qr4
 from .qp_steps import StepProblem, Step, failed, finite_step, first_solved
 
 # Stopping tolerances of the cone step's Clarabel solves, native and through cvxpy alike: tight
@@ -35,6 +36,8 @@ from .qp_steps import StepProblem, Step, failed, finite_step, first_solved
 CLARABEL_TOLERANCES = (1e-12, 1e-10, 1e-8)
 
 _INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible")
+_MINUS_EYE = -np.eye(4)                          # t = R w + Q^T r: the zero cone's t columns
+_BOX = np.vstack([np.eye(4), -np.eye(4)])        # |w_i| <= Delta as nonnegative-cone rows
 
 
 def cone_block(cone, columns: int = 4, slack: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -64,16 +67,36 @@ def _clarabel_settings(options: dict):
     return settings
 
 
+def csc_of(dense: np.ndarray) -> sparse.csc_matrix:
+    """``sparse.csc_matrix(dense)`` built directly: the nonzeros column by column, rows in order
+    (scipy's canonical form, the same arrays), without scipy's conversion through COO (some
+    80 us a call against the 1 ms Clarabel takes for a whole step here)."""
+    columns = dense.T
+    nonzero = columns != 0.0
+    indptr = np.zeros(dense.shape[1] + 1, dtype=np.int32)
+    np.cumsum(nonzero.sum(axis=1), out=indptr[1:])
+    return sparse.csc_matrix((columns[nonzero], np.nonzero(nonzero)[1].astype(np.int32), indptr), shape=dense.shape)
+
+
+@lru_cache(maxsize=1)
+def _step_hessian() -> sparse.csc_matrix:
+    """P of every native step over ``[w, t]``: ``2 I`` on t, upper triangle as Clarabel takes it
+    (``sparse.triu`` costs 0.3 ms a call, so it is built once)."""
+    return sparse.triu(sparse.csc_matrix(np.diag(np.r_[np.zeros(4), np.full(4, 2.0)])), format="csc")
+
+
 def clarabel_solve(hessian, gradient, blocks, settings):
-    """Stack ``blocks`` [(cone, rows, rhs)] in Clarabel's order and solve; P upper-triangular CSC."""
+    """Stack ``blocks`` [(cone, rows, rhs)] in Clarabel's order and solve; P dense (its upper
+    triangle is taken) or already upper-triangular CSC."""
     import clarabel
 
     blocks = [block for block in blocks if len(block[2])]
     rows = np.vstack([r for _, r, _ in blocks])
     rhs = np.concatenate([b for _, _, b in blocks])
     cones = [cone for cone, _, _ in blocks]
-    solver = clarabel.DefaultSolver(sparse.triu(sparse.csc_matrix(hessian), format="csc"), gradient,
-                                    sparse.csc_matrix(rows), rhs, cones, settings)
+    if not sparse.issparse(hessian):
+        hessian = sparse.triu(sparse.csc_matrix(hessian), format="csc")
+    solver = clarabel.DefaultSolver(hessian, gradient, csc_of(rows), rhs, cones, settings)
     return solver.solve()
 
 
@@ -111,13 +134,13 @@ class ConeStep:
         sizes needed to read the duals: ``(blocks, rows, zero_size, nonneg_size)``."""
         import clarabel
 
-        factor, projected = np.linalg.qr(sub.jac)
+        factor, projected = qr4(np.array(sub.jac, dtype=float))
         factor, projected = projected, factor.T @ sub.res  # R (4, 4) and Q^T r
         rows = sub.rows_for_backends
         lift = lambda m: np.hstack([m, np.zeros((m.shape[0], 4))])  # noqa: E731
-        zero = np.vstack([np.hstack([factor, -np.eye(4)]), lift(rows.eq_matrix)])
+        zero = np.vstack([np.hstack([factor, _MINUS_EYE]), lift(rows.eq_matrix)])
         zero_rhs = np.concatenate([-projected, rows.eq_rhs])
-        nonneg = np.vstack([np.eye(4), -np.eye(4), rows.ineq_matrix])
+        nonneg = np.vstack([_BOX, rows.ineq_matrix])
         nonneg_rhs = np.concatenate([np.full(8, sub.radius), rows.ineq_rhs])
         blocks = [(clarabel.ZeroConeT(len(zero_rhs)), zero, zero_rhs),
                   (clarabel.NonnegativeConeT(len(nonneg_rhs)), lift(nonneg), nonneg_rhs)]
@@ -129,9 +152,8 @@ class ConeStep:
     def solve_native(self, sub: StepProblem, rung: int = 0) -> Step:
         """Clarabel native on :meth:`native_blocks`."""
         blocks, rows, zero_size, nonneg_size = self.native_blocks(sub)
-        hessian = np.diag(np.r_[np.zeros(4), np.full(4, 2.0)])
         try:
-            result = clarabel_solve(hessian, np.zeros(8), blocks, self.settings[rung])
+            result = clarabel_solve(_step_hessian(), np.zeros(8), blocks, self.settings[rung])
         except BaseException as exc:  # Clarabel raises a pyo3 PanicException on bad data
             if isinstance(exc, (KeyboardInterrupt, SystemExit)):
                 raise

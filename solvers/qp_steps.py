@@ -32,6 +32,7 @@ term with them.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import sys
 import warnings
@@ -87,7 +88,8 @@ class Cone:
     label: str = ""
 
     def value(self, w: np.ndarray) -> float:
-        return float(np.linalg.norm(self.center + self.matrix @ w))
+        u = self.center + self.matrix @ w
+        return math.sqrt(u.dot(u))  # np.linalg.norm's own sqrt(u . u)
 
 
 def _no_rows() -> np.ndarray:
@@ -153,14 +155,14 @@ class StepProblem:
 
     def admits(self, w: np.ndarray, rtol: float = 1e-12) -> bool:
         """True when ``w`` meets every constraint, each to ``rtol`` of its own scale."""
-        if np.max(np.abs(w)) > self.radius * (1.0 + rtol):
+        if np.abs(w).max() > self.radius * (1.0 + rtol):
             return False
         if self.row_count:
             change = self.rows @ w
-            slack = rtol * self.radius * np.sum(np.abs(self.rows), axis=1)
-            if np.any(change < self.lower - slack) or np.any(change > self.upper + slack):
+            slack = rtol * self.radius * np.abs(self.rows).sum(axis=1)
+            if (change < self.lower - slack).any() or (change > self.upper + slack).any():
                 return False
-        return all(cone.value(w) <= cone.radius * (1.0 + rtol) for cone in self.cones)
+        return not self.cones or all(cone.value(w) <= cone.radius * (1.0 + rtol) for cone in self.cones)
 
     def quadratic_form(self) -> tuple[np.ndarray, np.ndarray]:
         """``P = 2 A^T A`` and ``q = 2 A^T r``: the objective ``w^T P w / 2 + q^T w`` differs from
@@ -172,6 +174,14 @@ class StepProblem:
     def rows_for_backends(self) -> "LinearRows":
         """:meth:`linear_rows`, computed once."""
         return self.linear_rows()
+
+    @classmethod
+    def trusted(cls, jac, res, radius, rows, lower, upper, scales, index, labels, cones) -> "StepProblem":
+        """The loop's subproblem, its data already of the right types and shapes (no ``__post_init__``)."""
+        sub = object.__new__(cls)
+        sub.__dict__.update(jac=jac, res=res, radius=radius, rows=rows, lower=lower, upper=upper, scales=scales,
+                            index=index, labels=labels, cones=cones)
+        return sub
 
     def linear_rows(self) -> "LinearRows":
         """The rows divided by their lengths, as equalities and one-sided inequalities."""
@@ -260,7 +270,7 @@ def first_solved(attempt, rungs: int) -> Step:
         iterations = None if iterations is None or step.iterations is None else iterations + step.iterations
         if step.solved or step.infeasible:
             break
-    return dataclasses.replace(step, iterations=iterations)
+    return step if iterations == step.iterations else dataclasses.replace(step, iterations=iterations)
 
 
 def failed(detail: str, infeasible: bool = False, iterations: int | None = None) -> Step:
@@ -269,7 +279,7 @@ def failed(detail: str, infeasible: bool = False, iterations: int | None = None)
 
 def finite_step(w) -> np.ndarray | None:
     w = None if w is None else np.asarray(w, dtype=float).ravel()
-    return w if w is not None and w.size == 4 and np.all(np.isfinite(w)) else None
+    return w if w is not None and w.size == 4 and np.isfinite(w).all() else None
 
 
 @lru_cache(maxsize=1)

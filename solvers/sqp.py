@@ -23,7 +23,10 @@ Step
     value there, so their row is linear in it even for an arc across north. The subproblem is
     built by :mod:`.sqp_model` from the least-squares data reduced by QR (``||A u + f||^2 =
     ||R u + Q^T f||^2 + const``: the 4 x 4 triangle and the part of the residual a step can
-    change); its solvers are in :mod:`.qp_steps` (box QP) and :mod:`.cone_step` (cones).
+    change); its solvers are in :mod:`.qp_steps` (box QP) and :mod:`.cone_step` (cones), the
+    merit function's pieces in :mod:`.sqp_merit`. What the loop reads of the bounds (kinds,
+    sides, scales, labels) is gathered once per solve (:class:`.sqp_model.BoundSet`), and a
+    trial point's values of the bounds serve the model and, if it is accepted, the next iterate.
 
 Curvature of the linearized bounds
     The Gauss-Newton model ignores the bounds' curvature, and SQP on a linearized curved
@@ -95,7 +98,7 @@ Merit function and acceptance
     1e-4``. A step along a linearized curved bound leaves its surface by a second-order amount
     (``|g_v|^2 / 2S`` for speed), which a large penalty makes the merit reject however good the
     step (the Maratos effect): a rejected trial point that violates a linearized bound gets the
-    second-order correction of :func:`.sqp_model.second_order_correction` (for speed, its
+    second-order correction of :func:`.sqp_merit.second_order_correction` (for speed, its
     velocity scaled radially to the model's speed) and is accepted if that passes the same test
     (``extras["corrections"]`` counts them).
 
@@ -139,8 +142,7 @@ unit of scaled violation), ``rejected_steps``, ``restorations``, ``fallback_step
 
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
+import math
 from typing import Any
 
 import numpy as np
@@ -149,10 +151,11 @@ from constrained_tma.result import Status
 
 from .base import Outcome, Solver
 from .cone_step import ConeStep
+from .linalg4 import solve4
 from .qp_steps import BoxQpStep, Step
+from .sqp_merit import Tally, Trial, model_violation, raise_penalties, second_order_correction, step_multipliers
 from .sqp_model import (  # noqa: F401 (BOX_CAP, KAPPA, relax_step: the method's constants and API)
-    BOX_CAP, KAPPA, Linearization, linearize, model_violation, raise_penalties, relax, relax_step,
-    second_order_correction, step_multipliers)
+    BOX_CAP, KAPPA, BoundSet, Linearization, linearize, relax, relax_step)
 
 ACCEPT = 1e-4         # least actual / predicted merit reduction of an accepted step
 
@@ -189,42 +192,45 @@ class _Sqp(Solver):
     def iterate(self, problem, x0, options) -> Outcome:
         """The SQP loop of the module docstring."""
         stepper = self.stepper(options)
-        bounds = problem.bounds
-        scales = np.array([b.scale for b in bounds], dtype=float)
+        bound_set = BoundSet(problem.bounds, stepper.exact_norms)  # per-bound data, once per solve
+        m, scales = bound_set.m, bound_set.scales
         feas_rtol, tol = options["feas_rtol"], options["tol"]
         x = np.array(x0, dtype=float)
         f, jac = problem.residuals_and_jacobian(x)
         evaluations, iterations = 1, 0
         diag = np.zeros(4)
         delta = None
-        mu = np.zeros(len(bounds))          # merit penalties, PI per unit of each constraint
-        multipliers = np.zeros(len(bounds))  # last step's row multipliers (curvature term)
-        violation = problem.violations(x)
+        mu = np.zeros(m)           # merit penalties, PI per unit of each constraint
+        multipliers = np.zeros(m)  # last step's row multipliers (curvature term)
+        values = bound_set.values(x)
+        violation = bound_set.violations(values)
+        worst = bound_set.scaled_max(violation)
         tally = Tally()
         status, detail = Status.MAX_ITERATIONS, ""
 
         while iterations < options["max_iterations"]:
-            if not (np.all(np.isfinite(f)) and np.all(np.isfinite(jac))):
+            if not (np.isfinite(f).all() and np.isfinite(jac).all()):
                 status, detail = Status.NUMERICAL_ERROR, "non-finite residuals or Jacobian"
                 break
-            columns = np.linalg.norm(jac, axis=0)
+            columns = np.sqrt(np.add.reduce(jac * jac, axis=0))  # np.linalg.norm(jac, axis=0)
             diag = np.maximum(diag, np.where(columns > 0.0, columns, 1.0))
-            scaled_x = float(np.linalg.norm(diag * x))
+            scaled_x = _norm(diag * x)
             if delta is None:
                 delta = options["initial_trust_radius"] * (scaled_x if scaled_x > 0.0 else 1.0)
             iterations += 1
             negligible = tol * (tol + scaled_x)
             try:
-                lin = linearize(problem, x, f, jac, diag, delta, stepper.exact_norms, multipliers, negligible)
+                lin = linearize(problem, x, f, jac, diag, delta, stepper.exact_norms, multipliers, negligible,
+                                bound_set=bound_set, values=values)
             except np.linalg.LinAlgError:
                 status, detail = Status.NUMERICAL_ERROR, "rank-deficient Jacobian"
                 break
-            if not np.all(np.isfinite(lin.expected)):
+            if not np.isfinite(lin.expected).all():
                 status, detail = Status.NUMERICAL_ERROR, "non-finite Gauss-Newton step"
                 break
             tally.curvature_rows += lin.curvature is not None
-            feasible = _scaled_max(violation, scales) <= feas_rtol
-            if feasible and lin.expected_exact and float(np.linalg.norm(lin.expected)) <= negligible:
+            feasible = worst <= feas_rtol
+            if feasible and lin.expected_exact and _norm(lin.expected) <= negligible:
                 # The closed-form step solves the subproblem whenever the box is inactive
                 # (exactly for linearized bounds, to second order in the step for a cone):
                 # negligible, it certifies convergence without a QP that would be degenerate.
@@ -234,41 +240,50 @@ class _Sqp(Solver):
 
             g = lin.scale * step.w
             u = diag * g
-            step_inf, step_norm = float(np.max(np.abs(u))), float(np.linalg.norm(u))
+            step_inf, step_norm = float(np.abs(u).max()), _norm(u)
             cost = float(f @ f)
             model_f = jac @ g + f
             predicted_cost = cost - float(model_f @ model_f)
             if lin.curvature is not None:
                 predicted_cost -= float(np.sum((lin.curvature @ g) ** 2))
-            drop = violation - model_violation(problem, x, g, lin)
-            multipliers, cone_multipliers = step_multipliers(lin, step, len(bounds))
-            mu = np.maximum(mu, 2.0 * np.maximum(np.abs(multipliers), cone_multipliers))
-            mu = raise_penalties(mu, drop, predicted_cost, scales)
-            merit = cost + float(mu @ violation)
-            predicted = predicted_cost + float(mu @ drop)
+            trial_x = x + g
+            if m:
+                trial_values = bound_set.values(trial_x)  # for the model's exact sides and the trial
+                drop = violation - model_violation(problem, x, g, lin, bound_set, trial_values)
+                multipliers, cone_multipliers = step_multipliers(lin, step, m)
+                mu = np.maximum(mu, 2.0 * np.maximum(np.abs(multipliers), cone_multipliers))
+                mu = raise_penalties(mu, drop, predicted_cost, scales)
+                merit = cost + float(mu @ violation)
+                predicted = predicted_cost + float(mu @ drop)
+            else:  # no bounds: the merit is PI
+                merit, predicted = cost, predicted_cost
             if feasible and (predicted <= tol * merit or step_norm <= negligible):
                 status = Status.SUCCESS
                 break
 
-            trial = Trial.at(problem, x + g, mu)
+            trial = Trial.at(problem, trial_x, mu, bound_set, trial_values if m else [])
             evaluations += 1
             ratio = trial.ratio(merit, predicted)
-            if ratio < ACCEPT and np.any(trial.violations > 0.0):
+            if ratio < ACCEPT and m and (trial.violations > 0.0).any():
                 # Second-order correction (Maratos effect): a step along a linearized curved
                 # bound leaves its surface by a second-order amount, which a large penalty can
                 # make the merit reject however good the step.
                 corrected_x = second_order_correction(problem, x, g, lin, trial.x, trial.violations)
                 if corrected_x is not None:
-                    corrected = Trial.at(problem, corrected_x, mu)
+                    corrected = Trial.at(problem, corrected_x, mu, bound_set)
                     evaluations += 1
                     if corrected.ratio(merit, predicted) >= ACCEPT:
                         tally.corrections += 1
                         trial, ratio = corrected, corrected.ratio(merit, predicted)
+            scaled_x = None  # ||D x|| of the new iterate, computed once when needed
             if ratio >= ACCEPT:
-                x, f, jac, violation = trial.x, trial.f, trial.jac, trial.violations
-                if _scaled_max(violation, scales) <= feas_rtol and (
-                        (merit - trial.merit <= tol * merit and ratio > 0.25)
-                        or step_norm <= tol * (tol + float(np.linalg.norm(diag * x)))):
+                x, f, jac, values, violation = trial.x, trial.f, trial.jac, trial.values, trial.violations
+                worst = bound_set.scaled_max(violation)
+                if worst <= feas_rtol and (merit - trial.merit <= tol * merit and ratio > 0.25):
+                    status = Status.SUCCESS
+                    break
+                scaled_x = _norm(diag * x)
+                if worst <= feas_rtol and step_norm <= tol * (tol + scaled_x):
                     status = Status.SUCCESS
                     break
             else:
@@ -277,82 +292,28 @@ class _Sqp(Solver):
                 delta = 0.25 * step_inf
             elif ratio > 0.75 and step_inf >= 0.99 * delta:
                 delta *= 2.0
-            if not delta > 1e-15 * float(np.linalg.norm(diag * x)):  # NaN too
+            if not delta > 1e-15 * (_norm(diag * x) if scaled_x is None else scaled_x):  # NaN too
                 status, detail = Status.STALLED, "trust region collapsed"
                 break
 
         extras = {"qp_solver": stepper.name, "trust_radius": delta,
-                  "penalties": {b.label: float(m) for b, m in zip(bounds, mu)},
-                  "penalty": float(np.max(mu * scales)) if len(bounds) else 0.0, **tally.report()}
+                  "penalties": {label: float(p) for label, p in zip(bound_set.labels, mu.tolist())},
+                  "penalty": float(np.max(mu * scales)) if m else 0.0, **tally.report()}
         if detail:
             extras["detail"] = detail
         return Outcome(x=x, status=status, iterations=iterations, evaluations=evaluations, extras=extras)
 
 
-def _scaled_max(violations: np.ndarray, scales: np.ndarray) -> float:
-    """``max_i viol_i / scale_i`` (0 without bounds; NaN counts as infeasible)."""
-    if violations.size == 0:
-        return 0.0
-    worst = violations / scales
-    return float(np.max(worst)) if np.all(np.isfinite(worst)) else np.inf
-
-
-@dataclass
-class Tally:
-    """What the loop counts besides iterations and evaluations (reported in ``extras``)."""
-
-    qp_iterations: int | None = 0
-    qp_solves: int = 0
-    rejected_steps: int = 0
-    restorations: int = 0
-    fallback_steps: int = 0
-    corrections: int = 0
-    curvature_rows: int = 0
-    last_qp_failure: str = ""
-
-    def add_iterations(self, step: Step) -> None:
-        """Running total of QP iterations; ``None`` once a solved step does not report them."""
-        if step.iterations is None:
-            if step.solved:
-                self.qp_iterations = None
-        elif self.qp_iterations is not None:
-            self.qp_iterations += step.iterations
-
-    def report(self) -> dict:
-        out = dataclasses.asdict(self)
-        if not self.last_qp_failure:
-            del out["last_qp_failure"]
-        return out
-
-
-@dataclass(frozen=True, eq=False)
-class Trial:
-    """A trial point with its residuals, Jacobian, violations and merit ``PI + mu . viol``."""
-
-    x: np.ndarray
-    f: np.ndarray
-    jac: np.ndarray
-    violations: np.ndarray
-    merit: float
-
-    @classmethod
-    def at(cls, problem, x, mu: np.ndarray) -> "Trial":
-        f, jac = problem.residuals_and_jacobian(x)
-        violations = problem.violations(x)
-        return cls(x=x, f=f, jac=jac, violations=violations, merit=float(f @ f) + float(mu @ violations))
-
-    def ratio(self, merit: float, predicted: float) -> float:
-        """Actual over predicted reduction of the merit (``-inf`` if either is unusable)."""
-        if not (np.isfinite(self.merit) and predicted > 0.0):
-            return -np.inf
-        return (merit - self.merit) / predicted
+def _norm(v: np.ndarray) -> float:
+    """``np.linalg.norm`` of a vector (the same ``sqrt(v . v)``) without its wrapper's cost."""
+    return math.sqrt(v.dot(v))
 
 
 def solve_step(stepper, lin: Linearization, tally: Tally) -> tuple[Linearization, Step]:
     """The step of ``lin``'s subproblem: the Gauss-Newton step if it meets the bounds, else the
     step solver's, after a restoration if it proves the subproblem infeasible, else (if it
     fails) the expected step brought into the box (see the module docstring)."""
-    gauss_newton = np.linalg.solve(lin.sub.jac, -lin.sub.res)
+    gauss_newton = solve4(lin.sub.jac, -lin.sub.res)
     if lin.sub.admits(gauss_newton):
         # It solves the subproblem (as a dogleg takes it inside its region), where an interior
         # point would only meet a bound active with a zero multiplier, its degenerate case.

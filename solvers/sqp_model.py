@@ -1,14 +1,14 @@
-"""The SQP solvers' model of one iterate: linearization, relaxation, curvature, correction.
+"""The SQP solvers' model of one iterate: linearization, relaxation, curvature.
 
 :func:`linearize` builds the step subproblem of :mod:`.qp_steps` at an iterate from the
 residuals, the Jacobian and every Bound of ``problem.bounds`` (the method is described in the
 docstring of :mod:`.sqp`: which bounds become rows and which cones, the normalised variables,
 the KAPPA relaxation of unreachable bounds, the multiplier shift of equalities, the curvature
-rows). :func:`model_violation` is the violation the step's model predicts, :func:`relax` the
-restoration's relaxation, :func:`second_order_correction` the correction of a trial point
-onto the linearized bounds, :func:`curvature_rows` the Lagrangian's curvature as
-least-squares rows, :func:`step_multipliers` and :func:`raise_penalties` the step's multipliers
-and the merit penalties they set.
+rows). :class:`BoundSet` is what a solve reads of the bounds at every iterate, computed once
+(kinds, sides, scales, labels), :func:`relax` the restoration's relaxation,
+:func:`curvature_rows` the Lagrangian's curvature as least-squares rows. The merit side (the
+model's violations, penalties, trial points, the second-order correction) is in
+:mod:`.sqp_merit`, the 4 x 4 linear algebra in :mod:`.linalg4`.
 """
 
 from __future__ import annotations
@@ -20,11 +20,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .linalg4 import inv4, qr4
 from .qp_steps import Cone, StepProblem
 
 KAPPA = 0.8           # fraction of the achievable violation reduction a relaxed bound asks for
 BOX_CAP = 1e3         # largest box half-width in the subproblem's normalised variables
 _CORNERS = np.array(list(itertools.product((-1.0, 1.0), repeat=4)))  # the box's 16 vertices
+_NO_ROWS, _NONE = np.zeros((0, 4)), np.zeros(0)  # a subproblem without rows (read-only, shared)
+_NO_ROWS.setflags(write=False)
+_NONE.setflags(write=False)
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,6 +97,11 @@ def curvature_rows(bounds, x, multipliers, use) -> np.ndarray | None:
     """
     terms = [(b, mu) for b, mu, on in zip(bounds, np.asarray(multipliers, dtype=float).tolist(),
                                           np.asarray(use, dtype=bool).tolist()) if on and mu != 0.0]
+    return _curvature_rows(terms, x)
+
+
+def _curvature_rows(terms, x) -> np.ndarray | None:
+    """:func:`curvature_rows` of the ``(bound, mu)`` pairs with ``mu != 0`` it uses."""
     if not any(getattr(b.q, "hessian", None) is not None for b, _ in terms):
         return None
     if len(terms) == 1 and getattr(terms[0][0].q, "kind", None) == "norm":
@@ -125,53 +134,119 @@ def curvature_rows(bounds, x, multipliers, use) -> np.ndarray | None:
     return np.sqrt(0.5 * eigenvalues[keep])[:, None] * vectors[:, keep].T
 
 
+class BoundSet:
+    """What the loop reads of ``problem.bounds`` at every iterate, computed once per solve.
+
+    Per bound (lists, read by index): the functional ``q``, ``lower``, ``upper``, ``scale``,
+    ``label``; ``cone`` (a norm upper bound kept exact by a step solver with ``exact_norms``);
+    ``lower_linear`` / ``upper_linear``, the sides its row carries where the gradient exists (a
+    norm's lower bound ``<= 0`` holds for every state and is left out); ``user`` (a user
+    functional, which may say itself where it is singular). ``scales`` as an array; ``curved``:
+    some functional has a Hessian (else no curvature rows). :meth:`values` and
+    :meth:`violations` are ``Bound.value`` and ``Bound.violation`` of every bound with each
+    value computed once (the loop reuses a trial point's values at the next iterate).
+    """
+
+    def __init__(self, bounds, exact_norms: bool):
+        self.bounds = tuple(bounds)
+        self.m = len(self.bounds)
+        kinds = [getattr(b.q, "kind", "user") for b in self.bounds]
+        self.q = [b.q for b in self.bounds]
+        self.lower = [b.lower for b in self.bounds]
+        self.upper = [b.upper for b in self.bounds]
+        self.scale = [b.scale for b in self.bounds]
+        self.scales = np.array(self.scale, dtype=float)
+        self.labels = [b.label for b in self.bounds]
+        self.user = [kind == "user" for kind in kinds]
+        self.cone = [exact_norms and kind == "norm" and b.has_upper and not b.is_equality
+                     for b, kind in zip(self.bounds, kinds)]
+        self.lower_linear = [b.has_lower and not (kind == "norm" and b.lower <= 0.0 and not b.is_equality)
+                             for b, kind in zip(self.bounds, kinds)]
+        self.upper_linear = [b.has_upper and not cone for b, cone in zip(self.bounds, self.cone)]
+        self.curved = any(getattr(q, "hessian", None) is not None for q in self.q)
+
+    def values(self, x) -> list[float]:
+        """``q_i(x)`` of every bound (``Bound.value``)."""
+        return [float(q.value(x)) for q in self.q]
+
+    def violations(self, values) -> np.ndarray:
+        """``max(0, lower_i - q_i, q_i - upper_i)`` from the values (``Bound.violation``: NaN
+        where q is not finite)."""
+        return np.array([max(0.0, lo - q, q - hi) if math.isfinite(q) else math.nan
+                         for q, lo, hi in zip(values, self.lower, self.upper)], dtype=float)
+
+    def scaled_max(self, violations: np.ndarray) -> float:
+        """``max_i viol_i / scale_i`` (0 without bounds; NaN counts as infeasible)."""
+        if not self.m:
+            return 0.0
+        worst = (violations / self.scales).tolist()  # numpy's division: a zero scale gives inf, not an error
+        return max(worst) if all(map(math.isfinite, worst)) else math.inf
+
+
 def linearize(problem, x, f, jac, diag, delta, exact_norms: bool, multipliers=None,
-              negligible: float = 0.0) -> Linearization:
+              negligible: float = 0.0, bound_set: BoundSet | None = None, values=None) -> Linearization:
     """Build the step subproblem at ``x`` (see the :mod:`.sqp` docstring: scaling, bounds,
     relaxation, curvature); ``multipliers`` are the last step's signed multipliers of the
     linearized rows (PI per unit of each constraint, one per bound) and ``negligible`` the
-    scaled step the stopping test calls negligible."""
-    bounds = problem.bounds
-    m = len(bounds)
-    multipliers = np.zeros(m) if multipliers is None else multipliers
-    values = np.array([b.value(x) for b in bounds], dtype=float)
+    scaled step the stopping test calls negligible. The loop passes the solve's
+    :class:`BoundSet` and the bounds' ``values`` at ``x`` where it has them."""
+    bs = BoundSet(problem.bounds, exact_norms) if bound_set is None else bound_set
+    m = bs.m
+    if values is None:
+        values = bs.values(x)
     gradients = np.full((m, 4), np.nan)
-    linear_lower, linear_upper, cone = [False] * m, [False] * m, [False] * m
-    for i, b in enumerate(bounds):
-        kind = getattr(b.q, "kind", "user")
-        cone[i] = exact_norms and kind == "norm" and b.has_upper and not b.is_equality
+    linear_lower, linear_upper, has_gradient = [False] * m, [False] * m, [False] * m
+    for i in range(m):
         # A built-in functional's gradient is NaN exactly where it is singular; a user one may
         # say so itself.
-        gradient = np.asarray(b.q.gradient(x), dtype=float)
-        if not (np.isfinite(gradient.sum()) and gradient.any()) or (kind == "user" and is_singular(b.q, x)):
+        gradient = np.asarray(bs.q[i].gradient(x), dtype=float)
+        entries = gradient.ravel().tolist()
+        total = 0.0
+        for entry in entries:  # gradient.sum() of 4 entries: summed in order, finite or not
+            total += entry
+        if not (math.isfinite(total) and entries.count(0.0) < len(entries)) \
+                or (bs.user[i] and is_singular(bs.q[i], x)):
             continue  # left out at this iterate (a cone stays: it is exact where u = 0)
         gradients[i] = gradient
-        # A norm's lower bound <= 0 holds for every state: left out.
-        linear_lower[i] = b.has_lower and not (kind == "norm" and b.lower <= 0.0 and not b.is_equality)
-        linear_upper[i] = b.has_upper and not cone[i]
-    linear_lower, linear_upper = np.array(linear_lower, dtype=bool), np.array(linear_upper, dtype=bool)
+        has_gradient[i] = True
+        linear_lower[i] = bs.lower_linear[i]
+        linear_upper[i] = bs.upper_linear[i]
+    used = [lo or hi for lo, hi in zip(linear_lower, linear_upper)]
     rows, res = jac, f
-    curvature = curvature_rows(bounds, x, multipliers, linear_lower | linear_upper)
+    curvature = None
+    if bs.curved and m and multipliers is not None and np.asarray(multipliers).any():
+        terms = [(b, mu) for b, mu, on in zip(bs.bounds, np.asarray(multipliers, dtype=float).tolist(), used)
+                 if on and mu != 0.0]
+        if terms:
+            curvature = _curvature_rows(terms, x)
     if curvature is not None:
         rows, res = np.vstack([jac, curvature]), np.concatenate([f, np.zeros(curvature.shape[0])])
     # ||A u + f||^2 = ||R u + Q^T f||^2 + const with A = Q R: the subproblem gets the 4 x 4
     # triangle and the residual's part in the range of A, not the part no step can change
     # (1e7 times larger near a solution of a nonzero-residual problem, and the source of
     # cancellation in A^T f and of a huge constant in an interior point's objective).
-    q, triangle = np.linalg.qr(rows / diag)
-    if not np.all(np.diag(triangle) != 0.0):
+    q, triangle = qr4(rows / diag)
+    if 0.0 in triangle.diagonal().tolist():
         raise np.linalg.LinAlgError("rank-deficient Jacobian")
-    inverse = np.linalg.inv(triangle)  # R^-1, reused by the closed-form steps
+    inverse = inv4(triangle)  # R^-1, reused by the closed-form steps
     res = q.T @ res
-    index = [i for i in range(m) if linear_lower[i] or linear_upper[i]]
-    lower = [bounds[i].lower - values[i] if linear_lower[i] else -np.inf for i in index]
-    upper = [bounds[i].upper - values[i] if linear_upper[i] else np.inf for i in index]
+    index = [i for i in range(m) if used[i]]
+    lower = [bs.lower[i] - values[i] if linear_lower[i] else -np.inf for i in index]
+    upper = [bs.upper[i] - values[i] if linear_upper[i] else np.inf for i in index]
     # The expected step also meets each cone's linearization (where it has one).
-    cone_lin = [i for i in range(m) if cone[i] and not np.isnan(gradients[i, 0])]
-    expected, exact = expected_step(inverse, res, gradients[index + cone_lin] / diag,
-                                    np.array(lower + [-np.inf] * len(cone_lin)),
-                                    np.array(upper + [bounds[i].upper - values[i] for i in cone_lin]))
-    norm = max(min(delta, float(np.max(np.abs(expected)))), negligible, 1e-12 * delta)
+    cone_lin = [i for i in range(m) if bs.cone[i] and has_gradient[i]]
+    if len(index) + len(cone_lin) == 1:  # one row: expected_step's closed form reads lower[0], upper[0]
+        i = (index + cone_lin)[0]
+        expected, exact = expected_step(inverse, res, (gradients[i] / diag)[None, :],
+                                        lower if index else [-np.inf], upper if index else [bs.upper[i] - values[i]])
+    elif index or cone_lin:
+        expected, exact = expected_step(inverse, res, gradients[index + cone_lin] / diag,
+                                        np.array(lower + [-np.inf] * len(cone_lin)),
+                                        np.array(upper + [bs.upper[i] - values[i] for i in cone_lin]))
+    else:
+        expected, exact = -inverse @ res, True  # the Gauss-Newton step (expected_step without rows)
+    largest = float(np.abs(expected).max())
+    norm = max(min(delta, largest), negligible, 1e-12 * delta)
     scale = norm / diag
     # An interior-point backend handles a box 1e7 times its solution badly; capped, the box
     # still lies far beyond any step the linearization asks for.
@@ -179,7 +254,10 @@ def linearize(problem, x, f, jac, diag, delta, exact_norms: bool, multipliers=No
     kept, sub_rows, sub_lower, sub_upper = [], [], [], []
     for i, lo, hi in zip(index, lower, upper):
         row = gradients[i] * scale
-        reach = radius * float(np.abs(row).sum())  # largest |a . w| over the box
+        reach = 0.0
+        for entry in row.tolist():  # np.abs(row).sum(): summed in order
+            reach += abs(entry)
+        reach *= radius  # largest |a . w| over the box
         if lo == hi:
             lo = hi = min(max(lo, -KAPPA * reach), KAPPA * reach)
         elif lo <= -reach and hi >= reach:
@@ -191,18 +269,23 @@ def linearize(problem, x, f, jac, diag, delta, exact_norms: bool, multipliers=No
         sub_rows.append(row)
         sub_lower.append(lo)
         sub_upper.append(hi)
-    cones = tuple(c for c in (_cone(bounds[i], i, x, values[i], scale, radius) for i in range(m) if cone[i])
+    cones = tuple(c for c in (_cone(bs.bounds[i], i, x, values[i], scale, radius) for i in range(m) if bs.cone[i])
                   if c is not None)
     res = res / norm
-    sub_rows = np.array(sub_rows).reshape(-1, 4)
-    sub_lower, sub_upper = np.array(sub_lower, dtype=float), np.array(sub_upper, dtype=float)
-    shifted, shift = _shift_equalities(triangle, inverse, res, sub_rows, sub_lower == sub_upper)
-    sub = StepProblem(jac=triangle, res=shifted, radius=radius, rows=sub_rows, lower=sub_lower, upper=sub_upper,
-                      scales=np.array([bounds[i].scale for i in kept], dtype=float), index=tuple(kept),
-                      labels=tuple(bounds[i].label for i in kept), cones=cones)
-    return Linearization(sub=sub, scale=scale, norm=norm, values=values, gradients=gradients,
-                         linear_lower=linear_lower, linear_upper=linear_upper, curvature=curvature,
-                         shift=shift, plain_res=res, expected=expected, expected_exact=exact)
+    if kept:
+        sub_rows = np.array(sub_rows).reshape(-1, 4)
+        sub_lower, sub_upper = np.array(sub_lower, dtype=float), np.array(sub_upper, dtype=float)
+        shifted, shift = _shift_equalities(triangle, inverse, res, sub_rows, sub_lower == sub_upper)
+        sub_scales = np.array([bs.scale[i] for i in kept], dtype=float)
+    else:
+        sub_rows, sub_lower, sub_upper, sub_scales = _NO_ROWS, _NONE, _NONE, _NONE
+        shifted, shift = res, _NONE
+    sub = StepProblem.trusted(jac=triangle, res=shifted, radius=radius, rows=sub_rows, lower=sub_lower,
+                              upper=sub_upper, scales=sub_scales, index=tuple(kept),
+                              labels=tuple(bs.labels[i] for i in kept), cones=cones)
+    return Linearization(sub=sub, scale=scale, norm=norm, values=np.array(values, dtype=float), gradients=gradients,
+                         linear_lower=np.array(linear_lower, dtype=bool), linear_upper=np.array(linear_upper, dtype=bool),
+                         curvature=curvature, shift=shift, plain_res=res, expected=expected, expected_exact=exact)
 
 
 def _cone(bound, i, x, value, scale, radius) -> Cone | None:
@@ -211,7 +294,8 @@ def _cone(bound, i, x, value, scale, radius) -> Cone | None:
     q = bound.q
     center = q.affine(x)
     matrix = q.matrix * scale
-    farthest = float(np.max(np.linalg.norm(center[None, :] + radius * _CORNERS @ matrix.T, axis=1)))
+    corners = center[None, :] + radius * _CORNERS @ matrix.T
+    farthest = float(np.sqrt(np.add.reduce(corners * corners, axis=1)).max())  # np.linalg.norm(axis=1)
     if farthest <= bound.upper:
         return None
     cone_radius = bound.upper
@@ -236,7 +320,7 @@ def _shift_equalities(triangle, inverse, res, rows, equalities) -> tuple[np.ndar
         return res, shift
     gradient = triangle.T @ res
     if rows.shape[0] == 1:  # one equality row, closed form
-        length = float(np.sqrt(rows[0] @ rows[0]))
+        length = math.sqrt(rows[0] @ rows[0])
         unit = rows[0] / length
         sigma = float(unit @ gradient)
         shift[0] = 2.0 * sigma / length
@@ -313,62 +397,3 @@ def relax(lin: Linearization, least: float) -> Linearization:
     (the rows are no longer equalities, and the shift is a constant only on them)."""
     sub = relax_step(dataclasses.replace(lin.sub, res=lin.plain_res), least)
     return dataclasses.replace(lin, sub=sub, shift=np.zeros(sub.row_count))
-
-
-def model_violation(problem, x, g, lin: Linearization) -> np.ndarray:
-    """Each bound's violation (its unit) the step's model predicts at ``x + g``: linearized sides
-    by ``q_i(x) + grad q_i . g``, the others by the exact ``q_i(x + g)``."""
-    out = np.zeros(len(problem.bounds))
-    for i, b in enumerate(problem.bounds):
-        linear = lin.values[i] + float(lin.gradients[i] @ g) if lin.linearized[i] else np.nan
-        exact = b.value(x + g) if not (lin.linear_lower[i] and lin.linear_upper[i]) else np.nan
-        low = linear if lin.linear_lower[i] else exact
-        high = linear if lin.linear_upper[i] else exact
-        out[i] = max(0.0, b.lower - low, high - b.upper)
-    return out
-
-
-def second_order_correction(problem, x, g, lin: Linearization, trial_x, trial_violations) -> np.ndarray | None:
-    """The trial point moved onto the model's values of the linearized bounds it violates,
-    ``q_i -> clip(q_i(x) + grad q_i . g, lower_i, upper_i)``, by the least-norm Newton step
-    ``d = A^T (A A^T)^-1 (target - q(trial))`` with A the gradients at the trial point
-    (Fletcher's second-order correction). For one norm functional the step is exact: for speed
-    it rescales the velocity, keeping the course. ``None`` when there is nothing to correct."""
-    chosen = [i for i in np.flatnonzero(lin.linearized) if trial_violations[i] > 0.0]
-    if not chosen:
-        return None
-    bounds = [problem.bounds[i] for i in chosen]
-    if any(is_singular(b.q, trial_x) for b in bounds):
-        return None
-    target = np.array([np.clip(lin.values[i] + lin.gradients[i] @ g, problem.bounds[i].lower, problem.bounds[i].upper)
-                       for i in chosen])
-    a = np.array([b.q.gradient(trial_x) for b in bounds], dtype=float)
-    gap = target - np.array([b.value(trial_x) for b in bounds])
-    d = a.T @ np.linalg.lstsq(a @ a.T, gap, rcond=None)[0]
-    return trial_x + d if np.all(np.isfinite(d)) else None
-
-
-def step_multipliers(lin: Linearization, step, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """The step's signed row multipliers and its cone multipliers, one per bound, in PI per
-    unit of each constraint (the subproblem objective is ``PI / c^2``)."""
-    rows, cones = np.zeros(m), np.zeros(m)
-    if step.row_multipliers.size:
-        rows[list(lin.sub.index)] = lin.norm**2 * (step.row_multipliers - lin.shift)
-    for cone, value in zip(lin.sub.cones, step.cone_multipliers):
-        cones[cone.index] = lin.norm**2 * max(float(value), 0.0)
-    return rows, cones
-
-
-def raise_penalties(mu: np.ndarray, drop: np.ndarray, predicted_cost: float, scales: np.ndarray) -> np.ndarray:
-    """Penalties meeting ``predicted_cost + mu . drop >= (mu . drop) / 2`` (N&W eq. 18.36,
-    rho = 1/2; ``drop`` is each bound's predicted reduction of its violation, in its unit): the
-    bounds whose model violation drops get ``mu_i += t / scale_i``, the least common ``t`` (one
-    rate per unit of scaled violation; for one bound ``mu = -2 predicted_cost / drop``)."""
-    dropping = drop > 0.0
-    if predicted_cost >= 0.0 or not np.any(dropping):
-        return mu
-    deficit = -2.0 * predicted_cost - float(mu @ drop)
-    if deficit <= 0.0:
-        return mu
-    rate = deficit / float(np.sum(drop[dropping] / scales[dropping]))
-    return mu + np.where(dropping, rate / scales, 0.0)
