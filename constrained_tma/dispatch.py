@@ -66,10 +66,10 @@ def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras
     x = np.array(x, dtype=float)
     extras = dict(extras)
     if np.all(np.isfinite(x)):
-        cost, violation = problem.cost(x), problem.max_violation(x)
+        violations = problem.violations(x) if problem.constraints else None
+        cost, violation = problem.cost(x), problem.max_violation(x, violations)
         if problem.constraints:
-            extras["violations"] = dict(zip((c.label for c in problem.constraints),
-                                            problem.violations(x).tolist()))
+            extras["violations"] = dict(zip((c.label for c in problem.constraints), violations.tolist()))
     else:
         cost, violation = float("nan"), float("nan")
         if status.success:

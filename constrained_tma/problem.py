@@ -126,6 +126,7 @@ class Problem:
             x0 = initial_state(self.sensors, self.delays, self.sound_speed, self.side)
         set_("x0", _frozen_array("x0", x0, (STATE_SIZE,)))
         set_("_bounds", tuple(c.bind(self) for c in self.constraints))
+        set_("_scales", np.array([b.scale for b in self._bounds], dtype=float))
 
     # -- shape ------------------------------------------------------------------
     @property
@@ -174,12 +175,13 @@ class Problem:
         """``max(0, lo_i - q_i, q_i - hi_i)`` of every constraint, in its own unit."""
         return np.array([b.violation(x) for b in self._bounds], dtype=float)
 
-    def max_violation(self, x) -> float:
+    def max_violation(self, x, violations=None) -> float:
         """Largest violation over the constraint's feasibility scale (dimensionless, 0 if none);
-        see :mod:`constrained_tma.constraints`."""
+        see :mod:`constrained_tma.constraints`. ``violations``: :meth:`violations` at x, if known."""
         if not self._bounds:
             return 0.0
-        return float(np.max(self.violations(x) / np.array([b.scale for b in self._bounds])))
+        violations = self.violations(x) if violations is None else violations
+        return float(np.max(violations / self._scales))
 
     # -- model ------------------------------------------------------------------
     def contact_positions(self, x) -> np.ndarray:
