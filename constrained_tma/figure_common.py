@@ -1,4 +1,5 @@
-"""What every figure shares: styles, the theory-curve record, axes, legends and row selection.
+"""What every figure shares: styles, the theory-curve record, axes, mode names and row selection
+(marks, legends and the layout of an axes: :mod:`~constrained_tma.figure_marks`).
 
 Figures are built with :class:`matplotlib.figure.Figure` (no pyplot state, no display). A
 mode is named in titles and legends by its constraints: a speed bound alone as the paper
@@ -14,7 +15,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
-from matplotlib.ticker import FormatStrFormatter, NullFormatter
 
 from .figure_data import ANGLE_FLOOR_DEG, RATIO_FLOOR_RTOL, one_noise_level, one_solver, scenario_rows
 
@@ -28,7 +28,7 @@ AMPLITUDE_COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purpl
                     "tab:pink", "tab:gray", "tab:olive", "tab:cyan")
 SOLVER_STYLES = (("-", "o"), ("--", "s"), (":", "^"), ("-.", "D"), ((0, (5, 1)), "v"), ((0, (1, 1)), "x"))
 AMPLITUDE_STYLES = ("-", "--", ":", "-.")
-FIGSIZE = (7.0, 4.5)
+FIGSIZE = (9.5, 4.5)  # the legend sits right of the axes, outside the data
 DPI = 150
 F_LABEL = "normalized frequency $f_n$ (cycles per window $N T$)"
 NOISE_LABEL = r"delay noise std $\sigma$ (s)"
@@ -52,6 +52,7 @@ class TheoryCurve:
     mode: str | None = None
     parameter: str | None = None
     spread: bool = False
+    note: bool = False      # no curve: its name is a note on the figure (e.g. why a theory is not drawn)
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,7 @@ class Spec:
     scenario: str | None    # built-in scenario the figure belongs to (None: the table's only one)
     caption: str            # the paper's caption
     amplitude: str          # how the amplitude is named, with a {} for its value
+    heading: str = ""       # the title's first part: "Figure 6a: <caption>", or the table's own scenario
 
 
 MODE_STYLES = (("-", "o"), ("--", "s"), (":", "^"), ("-.", "D"))
@@ -68,6 +70,7 @@ SPECS: dict[str, "Spec"] = {}  # figure key -> its spec, filled by constrained_t
 
 # -- drawing --------------------------------------------------------------------------------
 def new_axes(ax):
+    """(figure, axes): ``ax`` and its figure, or a new Figure with one axes."""
     if ax is None:
         fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
         ax = fig.add_subplot()
@@ -82,13 +85,19 @@ def curve_color(curve: TheoryCurve, amplitude_colors: dict, mode_colors: dict) -
     return PARAMETER_COLORS.get(curve.parameter, "k")
 
 
+def theory_notes(theory: dict) -> list[str]:
+    """The names of the overlays that are notes, not curves."""
+    return [name for name, curve in theory.items() if isinstance(curve, TheoryCurve) and curve.note]
+
+
 def draw_theory(ax, theory: dict, amplitude_colors=None, mode_colors=None) -> list:
     """Draw the line overlays of ``theory`` (bands are drawn by the figure that has the means);
     with ``mode_colors``, a curve of a mode the figure does not show is left out."""
     lines = []
     for name, curve in theory.items():
         if isinstance(curve, TheoryCurve):
-            if curve.spread or (mode_colors is not None and curve.mode is not None and curve.mode not in mode_colors):
+            other_mode = mode_colors is not None and curve.mode is not None and curve.mode not in mode_colors
+            if curve.spread or curve.note or other_mode:
                 continue
             color = curve_color(curve, amplitude_colors or {}, mode_colors or {})
             lines += ax.plot(np.asarray(curve.x, dtype=float), np.asarray(curve.y, dtype=float), color=color,
@@ -98,26 +107,6 @@ def draw_theory(ax, theory: dict, amplitude_colors=None, mode_colors=None) -> li
             lines += ax.plot(np.asarray(f, dtype=float), np.asarray(y, dtype=float), "k--", lw=1.2,
                              label=f"theory: {name}")
     return lines
-
-
-def finish(ax, title: str, ylabel: str, log_y: bool, legend_title: str | None = None, handles=None,
-           xlabel: str = F_LABEL) -> None:
-    ax.set_xscale("log")
-    # Plain numbers (0.3, 1, 3) read better than 3x10^-1 for f_n, and need no mathtext layout;
-    # the 2..9 ticks are labelled only when the grid spans less than two decades.
-    ax.xaxis.set_major_formatter(FormatStrFormatter("%g"))
-    lo, hi = ax.get_xlim()
-    ax.xaxis.set_minor_formatter(FormatStrFormatter("%g") if hi / lo < 100.0 else NullFormatter())
-    if log_y:
-        ax.set_yscale("log")
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel(ylabel)
-    ax.set_title(title, fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    if handles is None:
-        ax.legend(fontsize=7, title=legend_title, title_fontsize=7)
-    else:
-        ax.legend(handles=handles, fontsize=7, title=legend_title, title_fontsize=7)
 
 
 def amplitude_series(series: pd.Series):

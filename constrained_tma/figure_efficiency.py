@@ -3,20 +3,19 @@
 from __future__ import annotations
 
 import numpy as np
-from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from . import theory as _theory
-from .figure_common import (MODE_STYLES, NOISE_LABEL, PARAMETER_COLORS, Spec, draw_theory, finish, new_axes,
-                            solver_rows)
+from .figure_common import MODE_STYLES, NOISE_LABEL, PARAMETER_COLORS, Spec, draw_theory, solver_rows, theory_notes
 from .figure_data import FigureDataError, modes_of
+from .figure_marks import Panel
 from .metrics import PARAMETERS
 from .scenario import Scenario
 
 __all__ = ["efficiency_figure"]
 
 
-def efficiency_figure(spec: Spec, table, solver, ax, theory, model: Scenario | None) -> Figure:
+def efficiency_figure(spec: Spec, table, solver, ax, theory, model: Scenario | None) -> Panel:
     """Monte Carlo RMSE / Cramer-Rao std vs noise level, per parameter (colour) and mode (style)."""
     name, rows = solver_rows(spec, table, solver, one_level=False)
     if model is None:
@@ -25,7 +24,6 @@ def efficiency_figure(spec: Spec, table, solver, ax, theory, model: Scenario | N
     eff = _theory.efficiency(rows, model)
     if eff.empty:
         raise FigureDataError("the table has no successful rows at a noise level > 0 in a mode with a bound")
-    fig, ax = new_axes(ax)
     modes = [m for m in modes_of(rows) if m in set(eff["mode"])]
     styles = {m: MODE_STYLES[i % len(MODE_STYLES)] for i, m in enumerate(modes)}
     for mode in modes:
@@ -47,8 +45,6 @@ def efficiency_figure(spec: Spec, table, solver, ax, theory, model: Scenario | N
     handles += [reference, *overlay]
     runs = int(eff["runs"].max())
     excluded = int(eff["mirrors"].sum())
-    finish(ax, f"Efficiency: {spec.caption}\nup to {runs} runs per point, {excluded} mirror solutions left out; "
-           f"solver: {name}", "RMSE / Cramér-Rao std (dimensionless)", log_y=True, xlabel=NOISE_LABEL,
-           handles=handles)
-    return fig
-
+    return Panel(f"Efficiency: {spec.caption}\nup to {runs} runs per point, {excluded} mirror solutions left out",
+                 "RMSE / Cramér-Rao std (dimensionless)", log_y=True, solver=name, xlabel=NOISE_LABEL,
+                 handles=handles, notes=theory_notes(theory))

@@ -1,10 +1,14 @@
 """Theory beside simulation: the analytic overlays each figure draws for ``theory="auto"``.
 
 Computed with :mod:`constrained_tma.theory` from the scenario the table was swept from, never
-from a solver: figures 4, 5 the first-order speed error, 8 the Cramer-Rao std of speed, 9a the
-first-order range-bias ratio and 9b the Cramer-Rao range-variance ratio (speed-fixed /
-unconstrained bound), the efficiency figure the second-order speed prediction. Figures 6, 7
-and the generic ratio figure have none.
+from a solver: figures 4, 5 the first-order speed error, 8 the Cramer-Rao std of speed (a band
+around the true speed), 9a the first-order range-bias ratio and 9b the Cramer-Rao
+range-variance ratio (speed-fixed / unconstrained bound), the efficiency figure the
+second-order speed prediction. Figures 6, 7 and the generic ratio figure have none.
+
+An overlay that carries no information is replaced by a note (``TheoryCurve(note=True)``,
+written on the figure): the 9a/9b ratios are identically 1 in the paper's geometry (within
+``UNINFORMATIVE_RTOL``), which the ratio-1 line already draws.
 """
 
 from __future__ import annotations
@@ -55,23 +59,35 @@ def _level(scenario: Scenario, facts: _Facts) -> float:
 
 
 def _speed_theory(spec: Spec, scenario: Scenario, facts: _Facts) -> dict:
+    """The Cramer-Rao std of speed, a band around the true speed (the spread of an efficient,
+    unbiased estimate), once for the modes held to the unconstrained bound; a note for those
+    whose speed is fixed (bound 0)."""
     curves = _theory.crlb_curves(scenario, delay_std_s=_level(scenario, facts))
     f = curves.index.to_numpy()
+    bounds = {m: b for m, b in _theory.mode_bounds(scenario).items() if m in facts.modes}
     out = {}
-    for mode, bound in _theory.mode_bounds(scenario).items():
-        if mode not in facts.modes:
-            continue
-        if bound == "unconstrained":  # the value in the name: at the scale of the mismodelling it is thin
-            std = curves[(bound, "speed")].to_numpy()
-            out[f"{mode} mean ± CRLB std (first order, {np.median(std):.2g} L/s)"] = TheoryCurve(
-                f, std, mode=mode, spread=True)
-        elif bound == "speed-fixed":  # nothing to draw: say so in the legend
-            out[f"{mode}: CRLB speed std 0 (speed fixed)"] = TheoryCurve(mode=mode)
+    free = [m for m, b in bounds.items() if b == "unconstrained"]
+    if free:
+        out[f"CRLB std of speed ({', '.join(free)}; first order)"] = TheoryCurve(
+            f, curves[("unconstrained", "speed")].to_numpy(), parameter="speed", spread=True)
+    for mode in (m for m, b in bounds.items() if b == "speed-fixed"):  # nothing to draw: say so
+        out[f"{mode}: CRLB speed std 0 (speed fixed)"] = TheoryCurve(mode=mode)
     return out
 
 
 def _fixed_speed_modes(scenario: Scenario, facts: _Facts) -> list[str]:
     return [m for m, bound in _theory.mode_bounds(scenario).items() if bound == "speed-fixed" and m in facts.modes]
+
+
+# A ratio curve within this of 1 everywhere says nothing the ratio-1 line does not: noted, not drawn.
+UNINFORMATIVE_RTOL = 1e-3
+
+
+def _informative(name: str, curve: TheoryCurve, why: str) -> dict:
+    """``{name: curve}``, or a note in its place when the curve is identically 1 (``why``)."""
+    if len(curve.y) and np.nanmax(np.abs(np.asarray(curve.y, dtype=float) - 1.0)) <= UNINFORMATIVE_RTOL:
+        return {f"{name} = 1 at every f_n ({why}): not drawn": TheoryCurve(mode=curve.mode, note=True)}
+    return {name: curve}
 
 
 def _range_bias_theory(spec: Spec, scenario: Scenario, facts: _Facts) -> dict:
@@ -81,15 +97,23 @@ def _range_bias_theory(spec: Spec, scenario: Scenario, facts: _Facts) -> dict:
     ratio = _theory.range_bias_ratio(scenario, amplitudes=facts.amplitudes)
     over_phase = " (rms over phase)" if scenario.perturbation["random_phase"] else ""
     suffix, _ = amplitude_text(spec, list(facts.amplitudes))
-    return {f"first-order |range bias| ratio, {mode}{over_phase}{suffix[a]}": TheoryCurve(f, y, amplitude=a, mode=mode)
-            for mode in modes for a, f, y in amplitude_series(ratio)}
+    out = {}
+    for mode in modes:
+        for a, f, y in amplitude_series(ratio):
+            out |= _informative(f"first-order |range bias| ratio, {mode}{over_phase}{suffix[a]}",
+                                TheoryCurve(f, y, amplitude=a, mode=mode),
+                                "holding the speed leaves the first-order range bias unchanged in this geometry")
+    return out
 
 
 def _range_variance_theory(spec: Spec, scenario: Scenario, facts: _Facts) -> dict:
     ratio = _theory.crlb_ratio(scenario)
-    return {f"CRLB range-variance ratio, {mode} (speed-fixed / unconstrained bound)":
-            TheoryCurve(ratio.index.to_numpy(), ratio.to_numpy(), mode=mode)
-            for mode in _fixed_speed_modes(scenario, facts)}
+    out = {}
+    for mode in _fixed_speed_modes(scenario, facts):
+        out |= _informative(f"CRLB range-variance ratio, {mode} (speed-fixed / unconstrained bound)",
+                            TheoryCurve(ratio.index.to_numpy(), ratio.to_numpy(), mode=mode),
+                            "range and speed are uncorrelated in the Cramer-Rao bound of this geometry")
+    return out
 
 
 def _efficiency_theory(spec: Spec, scenario: Scenario, facts: _Facts) -> dict:

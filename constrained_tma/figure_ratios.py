@@ -2,56 +2,80 @@
 
 Both draw, per parameter (range, bearing, speed, course), the ratio of the mean constrained
 to the mean unconstrained absolute error over the paired successful runs vs f_n
-(:func:`~constrained_tma.figure_data.error_ratios`), masked where the unconstrained error is
-at or below its floor. The paper's figures name their speed bound as the paper does; the
-generic figure names a mode by its constraints (the table's ``constraints`` column).
+(:func:`~constrained_tma.figure_data.ratio_points`), masked where the unconstrained error is
+at or below its floor. Beside the lines: failed points hollow, points in another local minimum
+crossed, and ratios whose constrained error is at its floor ("exact") on the bottom edge at the
+axis floor (:mod:`~constrained_tma.figure_marks`). The paper's figures name their speed bound
+as the paper does; the generic figure names a mode by its constraints (the table's
+``constraints`` column).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
 
 from .figure_common import (FLOOR_TEXT, PARAMETER_COLORS, RATIO_LABEL, Spec, amplitude_style, amplitude_text,
-                            constraints_text, draw_theory, finish, mode_text, new_axes, plain, solver_rows,
+                            constraints_text, draw_theory, mode_text, plain, solver_rows, theory_notes,
                             unit_ratio_line, wrapped)
-from .figure_data import FigureDataError, constrained_modes, error_ratios, mode_rows
+from .figure_data import FigureDataError, constrained_modes, mode_rows, ratio_points
+from .figure_marks import Panel, count_marks, draw_exact, draw_failed, draw_local_minima
 from .metrics import PARAMETERS
 
 __all__ = ["improvement_figure", "ratio_figure", "ratio_mode"]
 
 
-def _ratio_lines(ax, spec: Spec, ratios: pd.DataFrame) -> str:
-    """One line per parameter (and amplitude); returns the title's amplitude text."""
+def _ratio_lines(ax, spec: Spec, points: dict, panel: Panel) -> str:
+    """One line per parameter (and amplitude) with its marks; returns the title's amplitude text."""
+    ratios = points["ratio"]
     amplitudes = list(pd.unique(ratios.index.get_level_values("amplitude")))
     suffix, in_title = amplitude_text(spec, amplitudes)
+    failed = local = exact = 0
     for j, amplitude in enumerate(amplitudes):
-        part = ratios.xs(amplitude, level="amplitude")
-        for p in PARAMETERS:
-            y = part[p].to_numpy(dtype=float)
-            masked = " (all masked)" if np.all(np.isnan(y)) else ""
-            ax.plot(part.index.to_numpy(), y, marker="o", ms=3, ls=amplitude_style(j), color=PARAMETER_COLORS[p],
-                    label=f"{p}{suffix[amplitude]}{masked}")
+        part = {k: points[k].xs(amplitude, level="amplitude") for k in points}
+        f = part["ratio"].index.to_numpy(dtype=float)
+        flagged = part["point"]["local_minimum"].to_numpy(dtype=bool)
+        # counted per point (a failed or local-minimum estimate marks all its parameters)
+        failed += int(part["failed"].notna().any(axis=1).sum())
+        local += int(flagged.sum())
+        for level, p in enumerate(PARAMETERS):
+            y = part["ratio"][p].to_numpy(dtype=float)
+            is_exact = part["exact"][p].to_numpy(dtype=bool)
+            masked = " (all masked)" if np.all(np.isnan(y) & ~is_exact) else ""
+            name = f"{p}{suffix[amplitude]}"
+            ax.plot(f, y, marker="o", ms=3, ls=amplitude_style(j), color=PARAMETER_COLORS[p],
+                    label=f"{name}{masked}")
+            bad = part["failed"][p].to_numpy(dtype=float)
+            draw_failed(ax, f, bad, PARAMETER_COLORS[p], name)
+            exact += draw_exact(panel, f[is_exact], PARAMETER_COLORS[p], name, level)
+            draw_local_minima(ax, f[flagged], np.where(np.isnan(y), bad, y)[flagged], name)
+            panel.values += [y, bad[np.isfinite(bad)]]
     unit_ratio_line(ax)
+    count_marks(panel, failed, local, exact, what="points")
     return in_title
 
 
-def improvement_figure(spec: Spec, mode: str, table, solver, ax, theory) -> Figure:
+def _runs_text(points: dict) -> str:
+    pairs = points["point"]["pairs"]
+    lo, hi = int(pairs.min()), int(pairs.max())
+    return f"{lo} paired run{'s' * (hi != 1)} per point" if lo == hi else f"{lo}-{hi} paired runs per point"
+
+
+def improvement_figure(spec: Spec, mode: str, table, solver, ax, theory) -> Panel:
     """Figures 6, 7: ratio of constrained to unconstrained absolute error, four parameters."""
     name, rows = solver_rows(spec, table, solver)
     try:
-        ratios = error_ratios(rows, mode)
+        points = ratio_points(rows, mode)
     except FigureDataError as exc:
         raise FigureDataError(f"{exc}; draw another mode with the generic ratio figure "
                               "(draw_ratio, ctma figure ratio --mode LABEL)") from None
-    fig, ax = new_axes(ax)
-    in_title = _ratio_lines(ax, spec, ratios)
+    panel = Panel("", RATIO_LABEL.format("|error|"), log_y=True, solver=name, legend_title=FLOOR_TEXT)
+    in_title = _ratio_lines(ax, spec, points, panel)
     draw_theory(ax, theory)
-    finish(ax, f"Figure {spec.key[3:]}: {spec.caption}{in_title}\n{mode}: "
-           f"{mode_text(mode_rows(rows, mode))}; solver: {name}",
-           RATIO_LABEL.format("|error|"), log_y=True, legend_title=FLOOR_TEXT)
-    return fig
+    panel.title = f"{spec.heading}{in_title}\n{mode}: {mode_text(mode_rows(rows, mode))}"
+    panel.counts.append(_runs_text(points))
+    panel.notes += theory_notes(theory)
+    return panel
 
 
 def ratio_mode(rows: pd.DataFrame, mode: str | None) -> str:
@@ -66,18 +90,18 @@ def ratio_mode(rows: pd.DataFrame, mode: str | None) -> str:
     return mode
 
 
-def ratio_figure(spec: Spec, mode: str | None, table, solver, ax, theory) -> Figure:
+def ratio_figure(spec: Spec, mode: str | None, table, solver, ax, theory) -> Panel:
     """The generic ratio figure: any constrained ``mode`` against unconstrained, the same
     ratios as figures 6, 7, titled by the mode's constraints."""
     name, rows = solver_rows(spec, table, solver)
     mode = ratio_mode(rows, mode)
-    ratios = error_ratios(rows, mode)
-    fig, ax = new_axes(ax)
-    in_title = _ratio_lines(ax, spec, ratios)
+    points = ratio_points(rows, mode)
+    panel = Panel("", RATIO_LABEL.format("|error|"), log_y=True, solver=name, legend_title=FLOOR_TEXT)
+    in_title = _ratio_lines(ax, spec, points, panel)
     draw_theory(ax, theory)
     scenario = ", ".join(map(str, pd.unique(rows["scenario"]))) if "scenario" in rows.columns else "table"
     described = constraints_text(mode_rows(rows, mode)) or "no constraint recorded"
-    finish(ax, f"{spec.caption}: mode {mode!r}{in_title}; scenario {scenario}; solver: {name}\n"
-           + wrapped(plain(described)),
-           RATIO_LABEL.format("|error|"), log_y=True, legend_title=FLOOR_TEXT)
-    return fig
+    panel.title = f"{spec.caption}: mode {mode!r}{in_title}; scenario {scenario}\n" + wrapped(plain(described))
+    panel.counts.append(_runs_text(points))
+    panel.notes += theory_notes(theory)
+    return panel

@@ -11,8 +11,27 @@ never calls ``plt.show()``: figures are built with :class:`matplotlib.figure.Fig
 needs no pyplot state and no display.
 
 Rows whose ``success`` is False are left out of every mean and ratio; a frequency with no
-successful row is a NaN point (a gap in the curve), not a line bridged over it. The paper's
-figures show one noise level; a table holding several is refused (select one).
+successful row is a gap in the curve, not a line bridged over it, and is drawn as a hollow
+marker at the value its failed rows give (on the top edge when they give none), counted in
+the legend ("3 failed ratios (hollow)"). Rows in another local minimum (cost above the best
+solver's on the same task by more than :data:`constrained_tma.report.COST_GAP_TOL`) are
+crossed; a ratio whose constrained error is at its floor is drawn "exact" on the bottom edge
+at the axis floor (:mod:`~constrained_tma.figure_marks`). Figures 8, 9 draw 95% bootstrap
+bands (:mod:`constrained_tma.uncertainty`) and state the runs per point. Legends sit right of
+the axes. The paper's figures show one noise level; a table holding several is refused
+(select one).
+
+Titles
+    The paper's caption (and amplitude symbol) only when the table is the figure's built-in
+    scenario with its perturbation model; another table gets its own: its scenario name, the
+    figure's layout and the model and amplitude of ``scenario=`` (e.g. "myrot: ... (layout of
+    figure 6a), rotation" with ``theta_0 = 0.005 rad``), or "model not recorded".
+
+Side by side
+    :func:`draw_panels` draws a figure once per solver, one axes each with a shared y axis
+    (:mod:`~constrained_tma.figure_panels`); :func:`save_figures` writes it as ``<key>.<fmt>``
+    beside the per-solver ``<key>_<solver>.<fmt>``. Figures 4, 5 overlay the solvers on one
+    axes already (``<key>.<fmt>``); ``draw_panels("fig4", ...)`` draws them apart on request.
 
 Modes
     Figures 6a/6b/7a/7b show the paper's modes ``equality`` and ``inequality``; figures 8,
@@ -24,8 +43,10 @@ Modes
 Theory beside simulation
     ``theory`` is the hook for analytic overlays, a dict ``name -> curve`` drawn as dashed
     lines labelled ``"theory: name"``. A curve is an ``(x, y)`` pair (a black line) or a
-    :class:`TheoryCurve` (coloured as the amplitude or mode it belongs to, or drawn as a band
-    around a simulated mean). The default ``"auto"`` computes the figure's overlays
+    :class:`TheoryCurve` (coloured as the amplitude or mode it belongs to; a spread drawn as a
+    band around the true value when wide enough to be seen; or a note, for an overlay that
+    carries no information, e.g. the figure-9 ratios, identically 1 in the paper's geometry).
+    The default ``"auto"`` computes the figure's overlays
     (:mod:`constrained_tma.figure_overlays`) from ``scenario`` -- by default the built-in
     scenario named in the table, if the table's true state and noise levels match it (pass
     ``scenario=`` for a table swept from a modified copy). ``theory=None`` draws none.
@@ -33,11 +54,15 @@ Theory beside simulation
 The drawing itself lives in one module per figure family: :mod:`~constrained_tma.figure_speed`
 (4, 5), :mod:`~constrained_tma.figure_ratios` (6, 7 and the generic ratio figure),
 :mod:`~constrained_tma.figure_monte_carlo` (8, 9) and :mod:`~constrained_tma.figure_efficiency`;
-what they share is in :mod:`~constrained_tma.figure_common`.
+each draws into an axes and returns a :class:`~constrained_tma.figure_marks.Panel` (its text),
+laid out by :func:`~constrained_tma.figure_marks.finish` or side by side. What they share is in
+:mod:`~constrained_tma.figure_common` and :mod:`~constrained_tma.figure_marks`; the numbers they
+draw come from :mod:`~constrained_tma.figure_data`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import warnings
 from pathlib import Path
@@ -45,23 +70,29 @@ from pathlib import Path
 import pandas as pd
 from matplotlib.figure import Figure
 
-from .figure_common import SPECS, Spec, TheoryCurve
-from .figure_data import FigureDataError, constrained_modes, scenario_rows
+from .figure_common import SPECS, Spec, TheoryCurve, new_axes
+from .figure_data import FigureDataError, constrained_modes, scenario_rows, with_local_minima
 from .figure_efficiency import efficiency_figure
+from .figure_marks import Panel, finish
 from .figure_monte_carlo import range_ratio_figure, speed_figure
 from .figure_overlays import figure_theory, model_scenario
+from .figure_panels import panel_figure
 from .figure_ratios import improvement_figure, ratio_figure
 from .figure_speed import sensitivity_figure
+from .figure_titles import DISTORTION as _DISTORTION
+from .figure_titles import MODEL_AMPLITUDE
+from .figure_titles import ROTATION as _ROTATION
+from .figure_titles import described as _described
 from .scenario import Scenario
 
 __all__ = [
-    "FIGURES", "OVERLAY_FIGURES", "RATIO_FIGURE", "FigureDataError", "TheoryCurve", "figure_theory", "draw_fig4",
-    "draw_fig5", "draw_fig6a", "draw_fig6b", "draw_fig7a", "draw_fig7b", "draw_fig8", "draw_fig9a", "draw_fig9b",
-    "draw_efficiency", "draw_ratio", "paper_modes", "ratio_modes", "ratio_stem", "save_figures",
+    "FIGURES", "OVERLAY_FIGURES", "RATIO_FIGURE", "FigureDataError", "TheoryCurve", "figure_theory",
+    "draw_fig4", "draw_fig5", "draw_fig6a", "draw_fig6b", "draw_fig7a", "draw_fig7b", "draw_fig8", "draw_fig9a",
+    "draw_fig9b", "draw_efficiency", "draw_panels", "draw_ratio", "panel_stem", "paper_modes", "ratio_modes",
+    "ratio_stem",
+    "save_figures",
 ]
 
-_DISTORTION = "$d/L$ = {:g}"
-_ROTATION = r"$\theta_0$ = {:g} rad"
 ALL_MODES = None  # a figure that draws every mode of the table
 
 
@@ -79,6 +110,7 @@ def _overlay(spec: Spec, rows: pd.DataFrame, theory, model: Scenario | None) -> 
 # Figures that overlay every solver on one axes; the others are drawn once per solver.
 OVERLAY_FIGURES = frozenset({"fig4", "fig5"})
 _MODES_DRAWN: dict[str, object] = {}  # figure key -> the constrained mode it draws, or ALL_MODES
+_PANEL_MAKERS: dict = {}  # figure key -> (prepare(table, theory, scenario), panel(prepared, solver, ax))
 
 
 def _figure(key: str, scenario: str, caption: str, amplitude: str, drawer, option, summary: str):
@@ -89,28 +121,39 @@ def _figure(key: str, scenario: str, caption: str, amplitude: str, drawer, optio
     if drawer is not sensitivity_figure:
         _MODES_DRAWN[key] = option if drawer is improvement_figure else ALL_MODES
 
+    def prepare(table: pd.DataFrame, theory, given: Scenario | None):
+        """(rows, overlay, model, described spec): what every solver's axes of this figure shares."""
+        rows = with_local_minima(scenario_rows(table, spec.scenario))
+        model = model_scenario(rows, given) if isinstance(theory, str) or needs_scenario else given
+        return rows, _overlay(spec, rows, theory, model), model, _described(spec, rows, given)
+
+    def panel(prepared, solver: str | None, ax) -> Panel:
+        rows, overlay, model, described = prepared
+        extra = (model,) if needs_scenario else ()
+        return drawer(described, *args, rows, solver, ax, overlay, *extra)
+
     def draw(table: pd.DataFrame, solver: str | None = None, ax=None, *, theory="auto",
              scenario: Scenario | None = None) -> Figure:
-        rows = scenario_rows(table, spec.scenario)
-        model = model_scenario(rows, scenario) if isinstance(theory, str) or needs_scenario else scenario
-        overlay = _overlay(spec, rows, theory, model)
-        extra = (model,) if needs_scenario else ()
-        return drawer(spec, *args, table, solver, ax, overlay, *extra)
+        prepared = prepare(table, theory, scenario)
+        fig, ax = new_axes(ax)
+        finish(ax, panel(prepared, solver, ax))
+        return fig
 
+    _PANEL_MAKERS[key] = (prepare, panel)
     draw.__name__ = draw.__qualname__ = f"draw_{key}"
     draw.__doc__ = f"""{"Figure " + key[3:] if key.startswith("fig") else key.capitalize()}: {summary}
 
     Parameters
     ----------
     table : the sweep table; rows of scenario ``{scenario!r}`` are used (all rows if it holds
-        a single other scenario).
+        a single other scenario). Local minima are judged against every solver of these rows.
     solver : {"the solver to show; None overlays every solver of the table." if key in OVERLAY_FIGURES
               else "the solver to show; None is allowed when the table holds only one."}
     ax : matplotlib axes to draw into; None makes a new Figure.
     theory : "auto" (default): the overlays of :func:`figure_theory` from ``scenario``; None:
         none; or a dict ``name -> (x, y) | TheoryCurve`` drawn dashed as "theory: name".
     scenario : the Scenario the table was swept from{" (its Cramer-Rao bounds normalize the RMSE)"
-               if needs_scenario else ", for the theory"}; default the built-in
+               if needs_scenario else ", for the theory and the title"}; default the built-in
         of the table's scenario name, when the table's true state and noise levels match it.
 
     Returns
@@ -135,13 +178,16 @@ draw_fig7a = _figure("fig7a", "fig7", _IMPROVEMENT.format("rotation"), _ROTATION
 draw_fig7b = _figure("fig7b", "fig7", _IMPROVEMENT.format("rotation"), _ROTATION, improvement_figure,
                      "inequality", "constrained / unconstrained |error|, inequality speed constraint, rotation.")
 draw_fig8 = _figure("fig8", "fig8", "sensitivity of mean speed estimate to distortion (Monte Carlo)", _DISTORTION,
-                    speed_figure, None, "Monte Carlo mean speed estimate (band: mean +- one std) vs f_n per mode.")
+                    speed_figure, None, "Monte Carlo mean speed estimate vs f_n per mode: its 95% bootstrap "
+                    "interval (band), the spread mean +- one std (light band), the Cramer-Rao std around the truth.")
 draw_fig9a = _figure("fig9a", "fig8", "improvement in mean range error via speed constraint (Monte Carlo)",
                      _DISTORTION, range_ratio_figure, "mean",
-                     "|mean range error| constrained / unconstrained vs f_n per constrained mode.")
+                     "|mean range error| constrained / unconstrained vs f_n per constrained mode, "
+                     "with its 95% paired bootstrap interval.")
 draw_fig9b = _figure("fig9b", "fig8", "improvement in range error variance via speed constraint (Monte Carlo)",
                      _DISTORTION, range_ratio_figure, "variance",
-                     "range error variance constrained / unconstrained vs f_n per constrained mode.")
+                     "range error variance constrained / unconstrained vs f_n per constrained mode, "
+                     "with its 95% paired bootstrap interval.")
 draw_efficiency = _figure("efficiency", "crlb", "Monte Carlo RMSE / Cramér-Rao std, straight array", "{:g}",
                           efficiency_figure, None,
                           "RMSE / CRLB std vs delay noise std per parameter and mode (not in the paper).")
@@ -187,13 +233,42 @@ def draw_ratio(table: pd.DataFrame, mode: str | None = None, solver: str | None 
     -------
     The Figure holding ``ax``.
     """
+    rows, overlay, spec = _ratio_prepare(table, theory, scenario)
+    fig, ax = new_axes(ax)
+    finish(ax, ratio_figure(spec, mode, rows, solver, ax, overlay))
+    return fig
+
+
+def _ratio_prepare(table: pd.DataFrame, theory, scenario: Scenario | None):
+    """(rows, overlay, spec) of the generic ratio figure: one scenario's rows, local minima marked."""
     if "scenario" in table.columns:
         names = list(pd.unique(table["scenario"]))
         if scenario is not None:
             table = scenario_rows(table, scenario.name)
         elif len(names) > 1:
             raise FigureDataError(f"the ratio figure shows one scenario; the table holds {names}: select one")
-    return ratio_figure(_RATIO_SPEC, mode, table, solver, ax, _overlay(_RATIO_SPEC, table, theory, None))
+    spec = _RATIO_SPEC
+    if scenario is not None:
+        spec = dataclasses.replace(spec, amplitude=MODEL_AMPLITUDE.get(scenario.perturbation["model"],
+                                                                       ("", spec.amplitude))[1])
+    return with_local_minima(table), _overlay(_RATIO_SPEC, table, theory, None), spec
+
+
+def draw_panels(key: str, table: pd.DataFrame, solvers=None, *, mode: str | None = None, theory="auto",
+                scenario: Scenario | None = None) -> Figure:
+    """Figure ``key`` (a key of :data:`FIGURES`, or ``"ratio"`` with ``mode``) side by side for
+    ``solvers`` (default every solver of the table that has the rows the figure needs): one
+    axes per solver, a shared y axis and one legend below. A solver the figure cannot draw
+    (e.g. one that refuses the figure's constraint) is left out and named in the title.
+
+    Raises :class:`FigureDataError` if no solver can be drawn.
+    """
+    if key == RATIO_FIGURE:
+        rows, overlay, spec = _ratio_prepare(table, theory, scenario)
+        return panel_figure(rows, solvers, lambda solver, ax: ratio_figure(spec, mode, rows, solver, ax, overlay))
+    prepare, panel = _PANEL_MAKERS[key]
+    prepared = prepare(table, theory, scenario)
+    return panel_figure(prepared[0], solvers, lambda solver, ax: panel(prepared, solver, ax))
 
 
 def paper_modes(scenario: str) -> frozenset | None:
@@ -232,18 +307,27 @@ def ratio_stem(scenario: str, mode: str, solver: str) -> str:
     return f"{RATIO_FIGURE}_{_safe(scenario)}_{_safe(mode)}_{_safe(solver)}"
 
 
+def panel_stem(key: str, scenario: str | None = None, mode: str | None = None) -> str:
+    """File stem of a side-by-side panel figure: ``<key>`` (e.g. ``fig6a``), or for the generic
+    ratio figure ``ratio_<scenario>_<mode>``."""
+    return f"{RATIO_FIGURE}_{_safe(scenario)}_{_safe(mode)}" if key == RATIO_FIGURE else key
+
+
 def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *, theory: bool = True,
-                 scenarios: dict[str, Scenario] | None = None) -> list[Path]:
+                 scenarios: dict[str, Scenario] | None = None, panels: bool = True) -> list[Path]:
     """Draw and save every figure whose scenario is in ``table``, and a generic ratio figure for
     every mode no paper figure draws.
 
     Overlay figures (4, 5) go to ``<key>.<fmt>`` with every solver (or those in ``solvers``);
-    the others to ``<key>_<solver>.<fmt>``, one per solver; generic ratio figures to
-    ``ratio_<scenario>_<mode>_<solver>.<fmt>`` (:func:`ratio_modes`). ``theory``: draw each
-    figure's "auto" overlays, computed from ``scenarios[name]`` (scenario name -> the Scenario
-    its rows were swept from), by default from the built-in scenario of that name. A figure
-    whose scenario is present but which lacks a mode it needs (or a solver without that
-    mode) is skipped with a warning. Returns the written paths.
+    the others to ``<key>_<solver>.<fmt>``, one per solver, and (``panels``, default) to
+    ``<key>.<fmt>``: every solver side by side (:func:`draw_panels`); generic ratio figures to
+    ``ratio_<scenario>_<mode>_<solver>.<fmt>`` (:func:`ratio_modes`) and side by side to
+    ``ratio_<scenario>_<mode>.<fmt>`` (:func:`panel_stem`). ``theory``: draw each figure's
+    "auto" overlays, computed from ``scenarios[name]`` (scenario name -> the Scenario its rows
+    were swept from), by default from the built-in scenario of that name. A figure whose
+    scenario is present but which lacks a mode it needs (or a solver without that mode) is
+    skipped with a warning (a panel leaves that solver out and names it in its title).
+    Returns the written paths: per figure the per-solver files, then its panel.
     """
     if fmt not in FORMATS:
         raise ValueError(f"fmt must be one of {FORMATS}, got {fmt!r}")
@@ -252,6 +336,7 @@ def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *
     present = list(pd.unique(table["scenario"]))
     scenarios = scenarios or {}
     written = []
+    auto = "auto" if theory else None
 
     def solvers_of(rows):
         return list(pd.unique(rows["solver"])) if solvers is None else [s for s in solvers
@@ -272,14 +357,23 @@ def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *
             continue
         rows = table[table["scenario"] == scenario]
         names = solvers_of(rows)
-        jobs = [(None, rows[rows["solver"].isin(names)])] if key in OVERLAY_FIGURES else [(s, rows) for s in names]
-        for solver, data in jobs:
+        given = scenarios.get(scenario)
+        if key in OVERLAY_FIGURES:
+            data = rows[rows["solver"].isin(names)]
             if not data.empty:
-                save(_file_stem(key, solver), lambda: draw(data, solver, theory="auto" if theory else None,
-                                                           scenario=scenarios.get(scenario)))
+                save(_file_stem(key, None), lambda: draw(data, None, theory=auto, scenario=given))
+            continue
+        for solver in names:
+            save(_file_stem(key, solver), lambda: draw(rows, solver, theory=auto, scenario=given))
+        if panels and names:
+            save(panel_stem(key), lambda: draw_panels(key, rows, names, theory=auto, scenario=given))
     for scenario in present:
         rows = table[table["scenario"] == scenario]
+        names = solvers_of(rows)
         for mode in ratio_modes(table, scenario):
-            for solver in solvers_of(rows):
+            for solver in names:
                 save(ratio_stem(scenario, mode, solver), lambda: draw_ratio(rows, mode, solver))
+            if panels and names:
+                save(panel_stem(RATIO_FIGURE, scenario, mode),
+                     lambda: draw_panels(RATIO_FIGURE, rows, names, mode=mode))
     return written
