@@ -17,6 +17,13 @@ Cramer-Rao bounds
     ``(J^T J)^-1`` and its speed-constrained counterpart (Stoica and Ng 1998), and standard
     deviations of range, bearing, speed and course (:func:`crlb`, :func:`crlb_std`).
 
+Any presumed and true arrays (DESIGN section 3.1)
+    Both take the arrays from the Problem: its delays were measured on the true array, its
+    ``sensors`` are the presumed one, any shape (straight, tow path through a turn, ...).
+    ``sensors=`` evaluates the model on another array (N, 3, 2) instead: another presumption
+    for the bias, the true array (``Case.true_sensors``) for the bound of an estimator that
+    knows its array. Range and bearing stay measured from the Problem's presumed middle sensor.
+
 Frame and signs of section III
     The analysis works in the frame of the assumed array at one instant: the along-axis
     coordinate points forward (from sensor 3 to sensor 1), the lateral one to starboard.
@@ -39,6 +46,8 @@ Frame and signs of section III
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 from scipy.linalg import solve_triangular
@@ -346,7 +355,15 @@ def _householder(matrix) -> tuple[np.ndarray, np.ndarray]:
     return q, upper
 
 
-def linearized_bias(problem: Problem, truth, speed_fixed: bool = False) -> np.ndarray:
+def _on_array(problem: Problem, sensors) -> Problem:
+    """``problem`` with its model on ``sensors`` (N, 3, 2) instead (None: unchanged); the same
+    delays and x0, no constraints (neither the bias nor the bound reads them)."""
+    if sensors is None:
+        return problem
+    return dataclasses.replace(problem, sensors=sensors, x0=problem.x0, constraints=(), speed_bounds=None)
+
+
+def linearized_bias(problem: Problem, truth, speed_fixed: bool = False, sensors=None) -> np.ndarray:
     """First-order bias of the least-squares estimate: the Gauss-Newton step from the truth.
 
     With ``r`` the residuals of ``problem`` at the true state (delays measured on the true
@@ -357,6 +374,7 @@ def linearized_bias(problem: Problem, truth, speed_fixed: bool = False) -> np.nd
     bound ``S = |v_true|``. Returns the 4-vector ``dx``; the predicted estimate is ``truth + dx``.
 
     This is the paper's "smoothed" prediction; ``problem.speed_bounds`` is ignored.
+    ``sensors``: the presumed array to model the delays on, default ``problem.sensors``.
 
     Regime: first order in the mismodelling, i.e. in ``r``. The range is weakly observed
     (the curvature term), so second-order effects show early: in the paper's geometry
@@ -369,7 +387,7 @@ def linearized_bias(problem: Problem, truth, speed_fixed: bool = False) -> np.nd
     perturbations (d/L ~ 1e-7); for a crossing contact it is within 2% at d/L = 1e-4.
     """
     truth = np.asarray(truth, dtype=float)
-    residuals, jac = problem.residuals_and_jacobian(truth)
+    residuals, jac = _on_array(problem, sensors).residuals_and_jacobian(truth)
     basis = _state_basis(truth, speed_fixed)
     q, upper = _householder(jac @ basis)
     return basis @ solve_triangular(upper, -(q.T @ residuals))
@@ -384,7 +402,8 @@ def predicted_speed_error(truth, dx, linear: bool = False) -> float:
 
 
 # -- Cramer-Rao bounds ---------------------------------------------------------------------------
-def crlb(problem: Problem, x, speed_fixed: bool = False, noise_std: float | None = None) -> np.ndarray:
+def crlb(problem: Problem, x, speed_fixed: bool = False, noise_std: float | None = None, sensors=None
+         ) -> np.ndarray:
     """Cramer-Rao lower bound (4, 4) on the covariance of an unbiased estimate of x.
 
     Unconstrained: ``(J^T J)^-1`` with ``J`` the Jacobian of the weighted residuals at x
@@ -399,13 +418,14 @@ def crlb(problem: Problem, x, speed_fixed: bool = False, noise_std: float | None
     1998), ``B (B^T I B)^-1 B^T`` with ``B`` an orthonormal basis of the null space of
     ``grad S = [0, 0, v_x/S, v_y/S]``; it has zero variance along ``grad S`` and is no larger
     than the unconstrained bound. ``problem.speed_bounds`` is ignored: ``speed_fixed`` chooses.
-    Raises ``ValueError`` at ``v = 0`` (with ``speed_fixed``), for a non-positive
+    ``sensors``: the array ``J`` is evaluated on, default the presumed ``problem.sensors`` (pass
+    ``Case.true_sensors`` for the array that measured the delays). Raises ``ValueError`` at ``v = 0`` (with ``speed_fixed``), for a non-positive
     ``noise_std``, or when the Fisher information is singular.
     """
     if noise_std is not None and not float(noise_std) > 0.0:
         raise ValueError(f"noise_std must be positive (s), got {noise_std!r}")
     basis = _state_basis(x, speed_fixed)
-    upper = _householder(problem.jacobian(x) @ basis)[1]
+    upper = _householder(_on_array(problem, sensors).jacobian(x) @ basis)[1]
     root = basis @ solve_triangular(upper, np.eye(upper.shape[0]))  # B U^-1
     scale = 1.0 if noise_std is None else (float(noise_std) / problem.sigma) ** 2
     return scale * (root @ root.T)
@@ -447,9 +467,10 @@ def polar_std(problem: Problem, x, covariance) -> dict[str, float]:
     return {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(PARAMETERS, variance)}
 
 
-def crlb_std(problem: Problem, x, speed_fixed: bool = False, noise_std: float | None = None) -> dict[str, float]:
+def crlb_std(problem: Problem, x, speed_fixed: bool = False, noise_std: float | None = None,
+             sensors=None) -> dict[str, float]:
     """Cramer-Rao standard deviations of range, bearing (deg), speed and course (deg) at x.
 
-    :func:`polar_std` of :func:`crlb`; with ``speed_fixed`` the speed std is zero.
+    :func:`polar_std` of :func:`crlb` (``sensors`` as there); with ``speed_fixed`` the speed std is zero.
     """
-    return polar_std(problem, x, crlb(problem, x, speed_fixed=speed_fixed, noise_std=noise_std))
+    return polar_std(problem, x, crlb(problem, x, speed_fixed=speed_fixed, noise_std=noise_std, sensors=sensors))

@@ -42,6 +42,11 @@ def initial_state(sensors, delays, sound_speed: float, side: int) -> np.ndarray:
     positive curvature from noise or a strongly concave array), the first sample with a
     defined fix is used instead, its position taken as r(0) (velocity is zero anyway).
     Raises ``ValueError`` when no sample gives a defined fix.
+
+    ``sensors`` are the *presumed* array (DESIGN section 3.1). One that is not collinear (a tow
+    path through a turn) is treated at that sample as the straight array on its chord (axis from
+    sensor 3 to sensor 1, spacing half the chord) with the fix measured from the middle sensor:
+    an approximation of eqs. (3.1)-(3.2), enough for a starting point.
     """
     sensors = np.asarray(sensors, dtype=float)
     delays = np.asarray(delays, dtype=float)

@@ -20,6 +20,32 @@ Without it the sweep has one noise level, ``[noise] delay_std_s``. With it, each
 weighting std follows the level unless ``[noise] weight_std_s`` is set (DESIGN section 3), so
 the residuals of every level are in units of their own noise and a Cramer-Rao bound at any
 level is the Problem's ``(J^T J)^-1``.
+
+Maneuvers and presumed arrays (DESIGN section 3.1)
+    With ``[observer] legs`` the observer turns (:class:`~constrained_tma.observer.Track`) and
+    the true array follows its tow path, ``o(t - i L / S0)`` plus the perturbation along the
+    current heading's starboard normal; without legs the true array is eq. (2.4) as before.
+    The Problems' sensors are the *presumed* array, ``[estimator] array``: ``"straight"``
+    (default: ``o(t) - i L unit(C(t))``), ``"tow-path"``, ``"true"`` (an oracle) or
+    ``"perturbed"`` (the tow path with the fixed shape of ``[estimator.perturbation]``). The
+    initial fix and the known side (:meth:`Scenario.side`) come from the presumed array at
+    t = 0; the true state is placed by range and bearing from the middle sensor of the first
+    presumption at t = 0.
+
+    A list of presumptions, ``array = ["straight", "tow-path"]``, multiplies the modes: the
+    first keeps the plain mode names (``unconstrained``, each ``[[constraint]]`` label), each
+    further one adds ``"<label>, <presumption>"`` (``"unconstrained, tow-path"``); all modes of
+    a run share the delays. :attr:`Scenario.mode_arrays` maps a mode to (label, presumption).
+
+    The turn axis::
+
+        [sweep]
+        turn_deg = [0.0, 10.0, 30.0, 90.0]   # deg, > 0 to starboard; or {start, stop, num, spacing}
+
+    sets the signed heading change of the first leg (its ``heading_deg`` and ``turn`` are then
+    the default only): :meth:`Scenario.realize` ``turn_deg=``, :attr:`Scenario.turns` (default:
+    the first leg's own change, or 0 without legs). It is a sweep axis and belongs in the task
+    key beside the frequency; :meth:`Scenario.at_turn` gives the scenario at one turn.
 """
 
 from __future__ import annotations
@@ -34,23 +60,27 @@ import numpy as np
 
 from . import perturbation as pert
 from .constraint_settings import ConstraintSetting, parse_constraints
-from .geometry import array_sensors, sample_times, starboard_normal, unit
+from .geometry import array_frame, array_sensors, sample_times, unit
 from .measurement import measured_delays
+from .observer import Leg, Track
 from .problem import Problem
-from .scenario_schema import SCHEMA, UNCONSTRAINED, ScenarioError, section, where
+from .scenario_schema import (PRESUMPTIONS, SCHEMA, UNCONSTRAINED, ScenarioError, estimator_section,
+                              maneuver_checks, section, where)
 
-__all__ = ["Case", "ConstraintSetting", "DEFAULT_WEIGHT_STD_S", "Scenario", "ScenarioError", "TOP_LEVEL",
-           "UNCONSTRAINED", "builtin_scenarios", "load_scenario"]
+__all__ = ["Case", "ConstraintSetting", "DEFAULT_WEIGHT_STD_S", "PRESUMPTIONS", "Scenario", "ScenarioError",
+           "TOP_LEVEL", "UNCONSTRAINED", "builtin_scenarios", "load_scenario"]
 
 # Weighting std when the delays are noise-free: the paper's Monte Carlo level (DESIGN section 3).
 DEFAULT_WEIGHT_STD_S = 5e-5
-TOP_LEVEL = {"name", "title", "constraint", *SCHEMA}
+TOP_LEVEL = {"name", "title", "constraint", "estimator", *SCHEMA}
+_STRAIGHT_ESTIMATOR = {"array": ("straight",), "perturbation": None}
 
 
 # -- data ---------------------------------------------------------------------------------------
 @dataclass(frozen=True, eq=False)
 class Case:
-    """One realization: the unconstrained Problem, the true state, and one Problem per mode."""
+    """One realization: the unconstrained Problem (first presumption), the true state, and one
+    Problem per mode; ``turn_deg`` is the first leg's heading change (0 without legs)."""
 
     problem: Problem
     truth: np.ndarray
@@ -59,6 +89,7 @@ class Case:
     frequency: float
     amplitude: float
     phase_deg: float
+    turn_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -75,6 +106,7 @@ class Scenario:
     perturbation: dict
     constraints: tuple[ConstraintSetting, ...]
     sweep: dict
+    estimator: dict = field(default_factory=lambda: dict(_STRAIGHT_ESTIMATOR))
     source: str = field(default="<dict>", compare=False)
 
     # -- construction ----------------------------------------------------------------------
@@ -108,7 +140,17 @@ class Scenario:
         if sweep["delay_std_s"] is not None and any(v < 0 for v in sweep["delay_std_s"]):
             raise ScenarioError(f"{where(source, 'sweep', 'delay_std_s')} = {data['sweep']['delay_std_s']!r}: "
                                 "noise stds must be >= 0 (s)")
-        return cls(name=name, title=data.get("title", ""), constraints=constraints, source=source, **sections)
+        estimator = estimator_section(data.get("estimator", {}), source)
+        maneuver_checks(sections, estimator, source)
+        scenario = cls(name=name, title=data.get("title", ""), constraints=constraints, source=source,
+                       estimator=estimator, **sections)
+        labels = [c.label for c in constraints]
+        further = {f"{label}, {array}" for array in estimator["array"][1:] for label in [UNCONSTRAINED, *labels]}
+        clash = sorted(set(labels) & further)
+        if clash:
+            raise ScenarioError(f"{source}: [constraint] label = {clash[0]!r}: the name of a mode of another "
+                                "presumed array ([estimator] array)")
+        return scenario
 
     def to_dict(self) -> dict:
         """The scenario as a plain dict in the schema's layout (for printing and provenance)."""
@@ -117,6 +159,15 @@ class Scenario:
             out[name] = {k: (list(v) if isinstance(v, tuple) else v)
                          for k, v in getattr(self, name).items() if v is not None}
         out["constraint"] = [c.to_dict() for c in self.constraints]
+        array = self.estimator["array"]
+        if array != ("straight",) or self.estimator["perturbation"] is not None:
+            out["estimator"] = {"array": array[0] if len(array) == 1 else list(array)}
+            if self.estimator["perturbation"] is not None:
+                out["estimator"]["perturbation"] = dict(self.estimator["perturbation"])
+        if not self.observer["legs"]:
+            out["observer"].pop("legs")
+        else:
+            out["observer"]["legs"] = [dict(leg) for leg in self.observer["legs"]]
         return out
 
     # -- derived quantities ----------------------------------------------------------------
@@ -141,8 +192,43 @@ class Scenario:
         return self.noise["weight_std_s"] or float(delay_std_s) or DEFAULT_WEIGHT_STD_S
 
     @property
+    def arrays(self) -> tuple[str, ...]:
+        """The presumed arrays of ``[estimator] array``, first the one of the plain mode names."""
+        return self.estimator["array"]
+
+    @property
+    def mode_arrays(self) -> dict[str, tuple[str, str]]:
+        """Mode name -> (constraint label or ``unconstrained``, presumed array), in mode order."""
+        labels = [UNCONSTRAINED, *(c.label for c in self.constraints)]
+        return {(label if i == 0 else f"{label}, {array}"): (label, array)
+                for i, array in enumerate(self.arrays) for label in labels}
+
+    @property
     def mode_names(self) -> list[str]:
-        return [UNCONSTRAINED, *(c.label for c in self.constraints)]
+        return list(self.mode_arrays)
+
+    @property
+    def turns(self) -> tuple[float, ...]:
+        """The sweep's first-leg heading changes (deg, > 0 starboard): ``[sweep] turn_deg``, default
+        the first leg's own change, or ``(0.0,)`` without legs."""
+        if self.sweep["turn_deg"]:
+            return self.sweep["turn_deg"]
+        legs = self.observer["legs"]
+        return (Leg(**legs[0]).change_from(self.observer["heading_deg"]) if legs else 0.0,)
+
+    def at_turn(self, turn_deg: float) -> "Scenario":
+        """This scenario at one turn: the first leg turned through ``turn_deg`` (deg, > 0
+        starboard), the ``[sweep] turn_deg`` axis removed (a sweep without the turn in its key)."""
+        data = self.to_dict()
+        legs = data["observer"].get("legs")
+        if not legs:
+            raise ValueError(f"scenario {self.name!r} has no [observer] legs to turn")
+        legs[0] = {k: v for k, v in legs[0].items() if k != "turn"}
+        legs[0]["heading_deg"] = self.observer["heading_deg"] + float(turn_deg)
+        if turn_deg != 0.0:  # the sign says which way, whatever the size
+            legs[0]["turn"] = "starboard" if turn_deg > 0.0 else "port"
+        data["sweep"].pop("turn_deg", None)
+        return Scenario.from_dict(data, source=self.source)
 
     @property
     def frequencies(self) -> tuple[float, ...]:
@@ -157,30 +243,69 @@ class Scenario:
         """The sweep's noise levels (s): ``[sweep] delay_std_s``, default ``([noise] delay_std_s,)``."""
         return self.sweep["delay_std_s"] or (self.noise["delay_std_s"],)
 
-    def truth(self) -> np.ndarray:
-        """True state ``[r_x(0), r_y(0), v_x, v_y]``: range and bearing from the middle sensor at t = 0."""
-        middle = self._assumed_sensors()[0, 1]
+    def truth(self, turn_deg: float | None = None) -> np.ndarray:
+        """True state ``[r_x(0), r_y(0), v_x, v_y]``: range and bearing from the middle sensor of
+        the (first) presumed array at t = 0 (for ``"true"``: of the unperturbed true array)."""
+        middle = self.presumed_sensors(self.arrays[0], turn_deg)[0, 1]
         c = self.contact
         position = middle + c["range"] * unit(c["bearing_deg"])
         return np.concatenate([position, c["speed"] * unit(c["course_deg"])])
 
-    def side(self) -> int:
-        """+1 if the contact is to starboard of the array at t = 0, -1 if to port."""
-        lateral = (self.contact["range"] * unit(self.contact["bearing_deg"])) @ starboard_normal(
-            self.observer["heading_deg"])
-        return 1 if lateral >= 0.0 else -1
+    def side(self, turn_deg: float | None = None, array: str | None = None, sensors=None) -> int:
+        """+1 if the contact is to starboard of the presumed array's axis at t = 0 (``array``,
+        default the first presumption; or the given ``sensors``), -1 if to port."""
+        sensors = self.presumed_sensors(array or self.arrays[0], turn_deg) if sensors is None else sensors
+        middle, _, normal, _ = array_frame(sensors[0])
+        return 1 if (self.truth(turn_deg)[:2] - middle) @ normal >= 0.0 else -1
 
     def _times(self) -> np.ndarray:
         return sample_times(self.sampling["samples"], self.sampling["interval_s"])
 
-    def _assumed_sensors(self) -> np.ndarray:
+    def track(self, turn_deg: float | None = None) -> Track:
+        """The observer's track; ``turn_deg`` (deg) replaces the first leg's heading change."""
         o = self.observer
-        return array_sensors(self._times(), o["speed"], o["heading_deg"])
+        legs = [Leg(**leg) for leg in o["legs"]]
+        if turn_deg is not None and legs:
+            legs[0] = Leg(**{**o["legs"][0], "change_deg": float(turn_deg)})
+        return Track(o["speed"], o["heading_deg"], legs)
+
+    def true_sensors(self, lateral=None, turn_deg: float | None = None) -> np.ndarray:
+        """The true array (N, 3, 2): the tow path with ``lateral`` (N, 3) to starboard of the
+        current heading; without legs eq. (2.4) exactly (``array_sensors``)."""
+        o = self.observer
+        if not o["legs"]:
+            return array_sensors(self._times(), o["speed"], o["heading_deg"], lateral)
+        return self.track(turn_deg).tow_path_sensors(self._times(), lateral)
+
+    def presumed_sensors(self, array: str, turn_deg: float | None = None, true_sensors=None) -> np.ndarray:
+        """The estimator's presumed array (N, 3, 2) ``array`` (one of :data:`PRESUMPTIONS`).
+
+        ``"true"`` is the realization's ``true_sensors``; without them (as :meth:`truth` asks,
+        which must not depend on a draw) the unperturbed true array.
+        """
+        times = self._times()
+        if array == "straight":
+            o = self.observer
+            if not o["legs"]:  # eq. (2.4) exactly, as before legs existed
+                return array_sensors(times, o["speed"], o["heading_deg"])
+            return self.track(turn_deg).straight_sensors(times)
+        if array == "tow-path":
+            return self.track(turn_deg).tow_path_sensors(times)
+        if array == "true":
+            return self.true_sensors(None, turn_deg) if true_sensors is None else np.asarray(true_sensors, dtype=float)
+        if array == "perturbed":
+            shape = self.estimator["perturbation"]
+            lateral = self._lateral(shape, shape["frequency"], shape["amplitude"], math.radians(shape["phase_deg"]))
+            return self.track(turn_deg).tow_path_sensors(times, lateral)
+        raise ValueError(f"unknown presumed array {array!r}; one of {', '.join(PRESUMPTIONS)}")
 
     def lateral(self, frequency: float, amplitude: float, phase: float) -> np.ndarray:
         """True lateral sensor displacements (N, 3) in L for one sweep point; phase in rad."""
+        return self._lateral(self.perturbation, frequency, amplitude, phase)
+
+    def _lateral(self, p: dict, frequency: float, amplitude: float, phase: float) -> np.ndarray:
+        """Lateral displacements (N, 3) of perturbation table ``p`` at one frequency and amplitude."""
         times = self._times()
-        p = self.perturbation
         omega = pert.angular_frequency(frequency, self.window_s)
         if p["model"] == "none":
             return pert.straight(times)
@@ -193,7 +318,7 @@ class Scenario:
 
     # -- realization -----------------------------------------------------------------------
     def realize(self, frequency: float | None = None, amplitude: float | None = None, seed=0,
-                delay_std_s: float | None = None) -> Case:
+                delay_std_s: float | None = None, turn_deg: float | None = None) -> Case:
         """One case of the sweep: measured delays and a Problem per mode.
 
         ``seed`` (int, SeedSequence or Generator) feeds ``numpy.random.default_rng``; the
@@ -201,6 +326,8 @@ class Scenario:
         mode of a run shares one realization. ``delay_std_s`` (s, >= 0) overrides ``[noise]
         delay_std_s``; the Problem's ``sigma`` is then :meth:`weight_std_for` that level. One
         seed gives the same standard-normal draws at every level, scaled by the level.
+        ``turn_deg`` (deg, > 0 starboard) replaces the first leg's heading change (the turn
+        axis, module docstring; 0 for a scenario without legs); the draws do not depend on it.
         """
         frequency = self.perturbation["frequency"] if frequency is None else float(frequency)
         amplitude = self.perturbation["amplitude"] if amplitude is None else float(amplitude)
@@ -212,21 +339,29 @@ class Scenario:
             phase = float(rng.uniform(0.0, 2.0 * np.pi))
         else:
             phase = math.radians(self.perturbation["phase_deg"])
+        if turn_deg is not None and not self.observer["legs"]:
+            if float(turn_deg) != 0.0:
+                raise ValueError(f"turn_deg = {turn_deg!r}: scenario {self.name!r} has no [observer] legs")
+            turn_deg = None  # no legs, no turn: the one point of the turn axis
+        turn = self.turns[0] if turn_deg is None else float(turn_deg)
         times = self._times()
-        o = self.observer
-        true_sensors = array_sensors(times, o["speed"], o["heading_deg"], self.lateral(frequency, amplitude, phase))
-        truth = self.truth()
+        true_sensors = self.true_sensors(self.lateral(frequency, amplitude, phase), turn_deg)
+        truth = self.truth(turn_deg)
         positions = truth[None, :2] + times[:, None] * truth[None, 2:]
         tau = measured_delays(true_sensors, positions, self.sound_speed, delay_std_s, rng)
-        problem = Problem(times=times, delays=tau, sensors=self._assumed_sensors(),
-                          sigma=self.weight_std_for(delay_std_s),
-                          sound_speed=self.sound_speed, side=self.side())
         truth.setflags(write=False)
-        modes = {UNCONSTRAINED: problem}
-        for setting in self.constraints:  # problem.with_constraints(...) (+ .with_known_side())
-            modes[setting.label] = setting.problem_for(problem, truth)
-        return Case(problem=problem, truth=truth, modes=modes, true_sensors=true_sensors,
-                    frequency=frequency, amplitude=amplitude, phase_deg=math.degrees(phase))
+        settings = {UNCONSTRAINED: None, **{c.label: c for c in self.constraints}}
+        problems, modes = {}, {}
+        for mode, (label, array) in self.mode_arrays.items():
+            if array not in problems:  # the initial fix and the known side from this presumed array
+                sensors = self.presumed_sensors(array, turn_deg, true_sensors)
+                problems[array] = Problem(times=times, delays=tau, sensors=sensors,
+                                          sigma=self.weight_std_for(delay_std_s), sound_speed=self.sound_speed,
+                                          side=self.side(turn_deg, sensors=sensors))
+            setting = settings[label]  # problem.with_constraints(...) (+ .with_known_side())
+            modes[mode] = problems[array] if setting is None else setting.problem_for(problems[array], truth)
+        return Case(problem=problems[self.arrays[0]], truth=truth, modes=modes, true_sensors=true_sensors,
+                    frequency=frequency, amplitude=amplitude, phase_deg=math.degrees(phase), turn_deg=turn)
 
 
 def builtin_scenarios() -> list[str]:

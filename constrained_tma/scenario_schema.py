@@ -3,6 +3,18 @@
 Every refusal is a :class:`ScenarioError` whose message names the file (or ``<dict>``), the
 table and the key, with the value: ``fig6.toml: [sampling] samples = 2: must be >= 3``. The
 ``[[constraint]]`` tables have a schema of their own (:mod:`constrained_tma.constraint_settings`).
+
+Maneuvers and presumed arrays (DESIGN section 3.1)
+    ``[observer] legs`` is a list of tables ``{ start_s, heading_deg, turn_rate_deg_s = 1.0,
+    turn = "port" | "starboard" }`` (:class:`~constrained_tma.observer.Leg`), in time order,
+    each starting after the previous turn has ended and before the end of the window N T
+    (a leg may start before t = 0: the turn is then under way at the first sample); headings
+    finite, rates finite and > 0; legs need ``[observer] speed > 0`` (the true array follows
+    the tow path). ``[estimator] array`` is one presumption or a list of them
+    (:data:`PRESUMPTIONS`); ``[estimator.perturbation]`` (the keys of ``[perturbation]``, a
+    fixed phase) is the shape of the ``"perturbed"`` presumption. ``[sweep] turn_deg`` is the
+    signed heading change of the first leg (deg, > 0 to starboard): a sweep axis (see
+    :mod:`constrained_tma.scenario`). :func:`maneuver_checks` holds the checks across sections.
 """
 
 from __future__ import annotations
@@ -14,9 +26,15 @@ import numpy as np
 
 from . import perturbation as pert
 
-__all__ = ["REQUIRED", "SCHEMA", "ScenarioError", "UNCONSTRAINED", "coerce", "grid", "section", "where"]
+__all__ = ["LEG_KEYS", "PRESUMPTIONS", "REQUIRED", "SCHEMA", "ScenarioError", "UNCONSTRAINED", "coerce",
+           "estimator_section", "grid", "legs", "maneuver_checks", "section", "where"]
 
 UNCONSTRAINED = "unconstrained"
+# The estimator's presumed arrays (DESIGN 3.1): the paper's collinear array along the current
+# heading, the unperturbed tow path, the true sensors (an oracle), the tow path with the shape
+# of [estimator.perturbation].
+PRESUMPTIONS = ("straight", "tow-path", "true", "perturbed")
+LEG_KEYS = ("start_s", "heading_deg", "turn_rate_deg_s", "turn")
 
 
 class ScenarioError(ValueError):
@@ -43,6 +61,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, Any]]] = {
     "observer": {
         "speed": ("float", 0.01, (_nonneg, "must be >= 0")),
         "heading_deg": ("float", 45.0, None),
+        "legs": ("legs", (), None),  # after the initial heading; module docstring
     },
     "contact": {
         "range": ("float", 80.0, (_pos, "must be > 0")),
@@ -70,6 +89,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, Any]]] = {
         "frequency": ("grid", None, None),
         "amplitude": ("grid", None, None),
         "delay_std_s": ("grid", None, None),  # noise levels (s); default ([noise] delay_std_s,)
+        "turn_deg": ("grid", None, None),  # first leg's heading change (deg); default: the leg's own
         "runs": ("int", 1, (lambda v: v >= 1, "must be >= 1")),
         "seed": ("int", 0, (_nonneg, "must be >= 0")),
     },
@@ -104,6 +124,8 @@ def coerce(kind: str, value, at: str):
         return coerce("float", value, at)
     if kind == "grid":
         return grid(value, at)
+    if kind == "legs":
+        return legs(value, at)
     expected = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string",
                 "float|trace": 'a number or "trace"'}.get(kind, kind)
     raise ScenarioError(f"{at} = {value!r}: expected {expected}, got {type(value).__name__}")
@@ -138,17 +160,19 @@ def grid(value, at: str) -> tuple[float, ...]:
     return tuple(coerce("float", v, f"{at}[{i}]") for i, v in enumerate(values))
 
 
-def section(raw, name: str, source: str) -> dict[str, Any]:
-    """The keys of section ``name`` of ``SCHEMA`` from ``raw``: checked, defaults filled in."""
+def section(raw, name: str, source: str, table: str | None = None) -> dict[str, Any]:
+    """The keys of section ``name`` of ``SCHEMA`` from ``raw``: checked, defaults filled in.
+    ``table`` names the table in messages when it is not ``[name]`` (``estimator.perturbation``)."""
+    table = table or name
     if not isinstance(raw, dict):
-        raise ScenarioError(f"{source}: [{name}] must be a table, got {type(raw).__name__}")
+        raise ScenarioError(f"{source}: [{table}] must be a table, got {type(raw).__name__}")
     unknown = sorted(set(raw) - set(SCHEMA[name]))
     if unknown:
-        raise ScenarioError(f"{where(source, name, unknown[0])}: unknown key; valid keys: "
+        raise ScenarioError(f"{where(source, table, unknown[0])}: unknown key; valid keys: "
                             f"{', '.join(SCHEMA[name])}")
     out = {}
     for key, (kind, default, check) in SCHEMA[name].items():
-        at = where(source, name, key)
+        at = where(source, table, key)
         if key not in raw:
             if default is REQUIRED:
                 raise ScenarioError(f"{at}: missing")
@@ -161,3 +185,115 @@ def section(raw, name: str, source: str) -> dict[str, Any]:
                 raise ScenarioError(f"{at} = {raw[key]!r}: {reason}")
         out[key] = value
     return out
+
+
+# -- maneuvers and presumed arrays (DESIGN section 3.1) ----------------------------------------------
+def legs(value, at: str) -> tuple[dict, ...]:
+    """``[observer] legs``: a list of tables with :data:`LEG_KEYS` (``start_s`` and ``heading_deg``
+    required), each checked on its own; the order and the window are :func:`maneuver_checks`'."""
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise ScenarioError(f"{at} = {value!r}: expected a list of tables "
+                            "[{ start_s = ..., heading_deg = ... }, ...]")
+    out = []
+    for i, table in enumerate(value):
+        here = f"{at}[{i}]"
+        unknown = sorted(set(table) - set(LEG_KEYS))
+        if unknown:
+            raise ScenarioError(f"{here}.{unknown[0]}: unknown key; valid keys: {', '.join(LEG_KEYS)}")
+        leg = {}
+        for key in ("start_s", "heading_deg"):
+            if key not in table:
+                raise ScenarioError(f"{here}.{key}: missing")
+            leg[key] = coerce("float", table[key], f"{here}.{key}")
+        leg["turn_rate_deg_s"] = coerce("float", table.get("turn_rate_deg_s", 1.0), f"{here}.turn_rate_deg_s")
+        if not leg["turn_rate_deg_s"] > 0.0:
+            raise ScenarioError(f"{here}.turn_rate_deg_s = {table['turn_rate_deg_s']!r}: must be > 0 (deg/s)")
+        if "turn" in table:
+            if table["turn"] not in ("port", "starboard"):
+                raise ScenarioError(f"{here}.turn = {table['turn']!r}: must be 'port' or 'starboard' "
+                                    "(omit it for the shorter way round)")
+            leg["turn"] = table["turn"]
+        out.append(leg)
+    return tuple(out)
+
+
+def estimator_section(raw, source: str) -> dict[str, Any]:
+    """``[estimator]``: ``array`` (a name of :data:`PRESUMPTIONS` or a list of distinct ones;
+    default ``"perturbed"`` with a ``[estimator.perturbation]`` table, else ``"straight"``) and
+    ``perturbation`` (None, or the keys of ``[perturbation]`` with defaults, a fixed phase)."""
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{source}: [estimator] must be a table, got {type(raw).__name__}")
+    unknown = sorted(set(raw) - {"array", "perturbation"})
+    if unknown:
+        raise ScenarioError(f"{where(source, 'estimator', unknown[0])}: unknown key; valid keys: array, perturbation")
+    shape = None
+    if "perturbation" in raw:
+        shape = section(raw["perturbation"], "perturbation", source, table="estimator.perturbation")
+        if shape["random_phase"]:
+            raise ScenarioError(f"{where(source, 'estimator.perturbation', 'random_phase')} = true: a presumed "
+                                "shape has a fixed phase (phase_deg)")
+        if shape["positional_phase"] != 0.0 and shape["model"] != "displacement":
+            raise ScenarioError(f"{where(source, 'estimator.perturbation', 'positional_phase')}: applies to the "
+                                f"displacement model only, not {shape['model']!r}")
+    at = where(source, "estimator", "array")
+    value = raw.get("array", "perturbed" if shape is not None else "straight")
+    names = value if isinstance(value, list) else [value]
+    if not names or not all(isinstance(n, str) for n in names):
+        raise ScenarioError(f"{at} = {value!r}: expected one of {', '.join(PRESUMPTIONS)} or a list of them")
+    for name in names:
+        if name not in PRESUMPTIONS:
+            raise ScenarioError(f"{at} = {value!r}: {name!r} is not one of {', '.join(PRESUMPTIONS)}")
+    if len(set(names)) != len(names):
+        raise ScenarioError(f"{at} = {value!r}: a presumption is listed twice")
+    if ("perturbed" in names) != (shape is not None):
+        raise ScenarioError(f"{at} = {value!r}: " + ("'perturbed' needs a [estimator.perturbation] table"
+                                                      if shape is None else
+                                                      "[estimator.perturbation] is the shape of 'perturbed', "
+                                                      "which the list leaves out"))
+    return {"array": tuple(names), "perturbation": shape}
+
+
+def maneuver_checks(sections: dict, estimator: dict, source: str) -> None:
+    """The checks across sections: legs in time order, each after the previous turn and before
+    the end of the window, for every ``[sweep] turn_deg``; the tow path needs S0 > 0."""
+    from .observer import Leg  # the turn's geometry (observer imports no schema)
+
+    observer, sampling, sweep = sections["observer"], sections["sampling"], sections["sweep"]
+    legs_, speed = observer["legs"], observer["speed"]
+    at = where(source, "observer", "legs")
+    if legs_ and speed == 0.0:
+        raise ScenarioError(f"{at}: needs [observer] speed > 0 (the array follows the tow path)")
+    towed = [n for n in estimator["array"] if n in ("tow-path", "perturbed")]
+    if towed and speed == 0.0:
+        raise ScenarioError(f"{where(source, 'estimator', 'array')} = {towed[0]!r}: a tow-path array needs "
+                            "[observer] speed > 0")
+    shape = estimator["perturbation"]
+    if shape is not None and shape["positional_phase"] == "trace" and speed == 0.0:
+        raise ScenarioError(f"{where(source, 'estimator.perturbation', 'positional_phase')} = 'trace': "
+                            "needs [observer] speed > 0 (p = w / S0)")
+    window = sampling["samples"] * sampling["interval_s"]
+    for i, leg in enumerate(legs_):
+        if leg["start_s"] >= window:
+            raise ScenarioError(f"{at}[{i}].start_s = {leg['start_s']!r}: must be before the end of the window "
+                                f"N T = {window:g} s")
+    turns = sweep["turn_deg"]
+    if turns is not None:
+        if not legs_:
+            raise ScenarioError(f"{where(source, 'sweep', 'turn_deg')}: applies to the first of [observer] legs, "
+                                "and there are none")
+        for value in turns:
+            if not abs(value) < 360.0:
+                raise ScenarioError(f"{where(source, 'sweep', 'turn_deg')}: {value!r}: must be less than 360 deg "
+                                    "either way")
+    for change in (turns or (None,)):
+        built = [Leg(**leg) for leg in legs_]
+        if built and change is not None:
+            built[0] = Leg(**{**legs_[0], "change_deg": change})
+        heading, end = observer["heading_deg"], -math.inf
+        for i, leg in enumerate(built):
+            if leg.start_s < end:
+                also = "" if change is None else f" (with [sweep] turn_deg = {change!r})"
+                raise ScenarioError(f"{at}[{i}].start_s = {leg.start_s!r}: before the previous turn ends at "
+                                    f"{end:g} s{also}; legs go in time order, one turn at a time")
+            end = leg.start_s + leg.duration_s(heading)
+            heading += leg.change_from(heading)

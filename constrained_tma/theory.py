@@ -19,6 +19,11 @@ Cramer-Rao bounds, figures 8, 9b and the efficiency figure and table
     :func:`crlb_std_table`), the range-variance ratio of the two bounds (:func:`crlb_ratio`),
     and the Monte Carlo efficiency RMSE / bound (:func:`efficiency`).
 
+First-order bias through an observer's turn, the maneuver figure
+    The same step per presumed array (``[estimator] array``) and per turn of the sweep's
+    ``turn_deg`` axis (:func:`turn_bias`): the array each unconstrained mode presumes against
+    the tow-path array that measured the delays.
+
 Random phase
     For a scenario whose phase is drawn per run (uniform on [0, 360) deg), the first-order
     bias is averaged over ``PHASES`` equally spaced phases. The bias is linear in
@@ -41,7 +46,7 @@ from .scenario import UNCONSTRAINED, ConstraintSetting, Scenario, builtin_scenar
 __all__ = [
     "PHASES", "BOUNDS", "SPEED_SECOND_ORDER", "builtin", "describes", "noise_free", "bias_phases_deg",
     "first_order_errors", "speed_error_prediction", "range_bias_ratio", "attained_bound", "mode_bounds",
-    "second_order_speed", "crlb_curves", "crlb_ratio", "crlb_std_table", "efficiency",
+    "second_order_speed", "crlb_curves", "crlb_ratio", "crlb_std_table", "efficiency", "turn_bias",
 ]
 
 PHASES = 8
@@ -129,6 +134,33 @@ def first_order_errors(scenario: Scenario, frequencies=None, amplitudes=None, sp
     frame = pd.DataFrame(rows, columns=list(PARAMETERS),
                          index=pd.MultiIndex.from_tuples(index, names=["amplitude", "frequency", "phase_deg"]))
     return frame.sort_index()
+
+
+def turn_bias(scenario: Scenario, turns=None, speed_fixed: bool = False) -> pd.DataFrame:
+    """Signed errors of the first-order estimate per (array, turn_deg), averaged over :func:`bias_phases_deg`.
+
+    For each presumed array of ``[estimator] array`` and each first-leg turn (deg, default
+    :attr:`Scenario.turns`), :func:`~constrained_tma.analysis.linearized_bias` of that array's
+    unconstrained Problem on the noise-free delays at the sweep's first frequency and
+    amplitude (``speed_fixed``: with ``|v|`` held at ``|v_true|``). Errors as
+    :func:`first_order_errors` (range L, bearing deg, speed L/s, course deg).
+    """
+    turns = scenario.turns if turns is None else tuple(float(t) for t in turns)
+    unconstrained = {array: mode for mode, (label, array) in scenario.mode_arrays.items() if label == UNCONSTRAINED}
+    rows, index = [], []
+    for _, fixed in _at_phases(scenario):
+        for turn in turns:
+            case = fixed.realize(scenario.frequencies[0], scenario.amplitudes[0],
+                                 turn_deg=turn if scenario.observer["legs"] else None)
+            for array, mode in unconstrained.items():
+                problem = case.modes[mode]
+                dx = linearized_bias(problem, case.truth, speed_fixed=speed_fixed)
+                rows.append(errors(case.truth + dx, case.truth, problem))
+                index.append((array, turn))
+    frame = pd.DataFrame(rows, columns=list(PARAMETERS),
+                         index=pd.MultiIndex.from_tuples(index, names=["array", "turn_deg"]))
+    order = pd.MultiIndex.from_product([list(unconstrained), list(dict.fromkeys(turns))], names=["array", "turn_deg"])
+    return frame.groupby(level=["array", "turn_deg"]).mean().reindex(order)
 
 
 def speed_error_prediction(scenario: Scenario, frequencies=None, amplitudes=None) -> pd.Series:

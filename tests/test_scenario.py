@@ -356,3 +356,65 @@ def test_reference_time_within_round_off_of_a_sample_time():
 
 def test_the_setting_does_not_shadow_the_public_constraint():
     assert not hasattr(ctma.scenario, "Constraint") or ctma.scenario.Constraint is ctma.Constraint
+
+
+# -- issue 12: legs, presumed arrays, the turn axis (DESIGN section 3.1) ---------------------------
+LEG = "legs = [{ start_s = 150.0, heading_deg = 75.0 }]"
+
+
+@pytest.mark.parametrize("text, at, message", [
+    ("[observer]\nspeed = 0.0\n" + LEG, "[observer] legs", "needs [observer] speed > 0"),
+    ("[observer]\nspeed = 0.0\n[estimator]\narray = 'tow-path'", "[estimator] array", "needs [observer] speed > 0"),
+    ("[observer]\nlegs = [{ start_s = 100.0, heading_deg = 90.0 }, { start_s = 120.0, heading_deg = 0.0 }]",
+     "[observer] legs[1].start_s = 120.0", "before the previous turn ends at 145 s"),
+    ("[observer]\nlegs = [{ start_s = 300.0, heading_deg = 90.0 }, { start_s = 100.0, heading_deg = 0.0 }]",
+     "[observer] legs[1].start_s = 100.0", "time order"),
+    ("[observer]\nlegs = [{ start_s = 600.0, heading_deg = 90.0 }]", "[observer] legs[0].start_s = 600.0",
+     "before the end of the window"),
+    ("[observer]\nlegs = [{ start_s = 100.0, heading_deg = nan }]", "[observer] legs[0].heading_deg", "finite"),
+    ("[observer]\nlegs = [{ start_s = inf, heading_deg = 9.0 }]", "[observer] legs[0].start_s", "finite"),
+    ("[observer]\nlegs = [{ start_s = 1.0, heading_deg = 9.0, turn_rate_deg_s = 0.0 }]",
+     "[observer] legs[0].turn_rate_deg_s = 0.0", "must be > 0"),
+    ("[observer]\nlegs = [{ start_s = 1.0, heading_deg = 9.0, turn_rate_deg_s = inf }]",
+     "[observer] legs[0].turn_rate_deg_s", "finite"),
+    ("[observer]\nlegs = [{ start_s = 1.0, heading_deg = 9.0, turn = 'left' }]", "[observer] legs[0].turn = 'left'",
+     "'port' or 'starboard'"),
+    ("[observer]\nlegs = [{ start_s = 1.0, heading = 9.0 }]", "[observer] legs[0].heading", "unknown key"),
+    ("[observer]\nlegs = [{ heading_deg = 9.0 }]", "[observer] legs[0].start_s", "missing"),
+    ("[observer]\nlegs = 3", "[observer] legs = 3", "a list of tables"),
+    ("[sweep]\nturn_deg = [1.0]", "[sweep] turn_deg", "there are none"),
+    ("[observer]\n" + LEG + "\n[sweep]\nturn_deg = [360.0]", "[sweep] turn_deg", "less than 360"),
+    ("[observer]\nlegs = [{ start_s = 100.0, heading_deg = 50.0 }, { start_s = 120.0, heading_deg = 0.0 }]"
+     "\n[sweep]\nturn_deg = [5.0, 30.0]", "[observer] legs[1].start_s = 120.0", "with [sweep] turn_deg = 30.0"),
+    ("[estimator]\narray = 'bent'", "[estimator] array = 'bent'", "not one of straight, tow-path, true, perturbed"),
+    ("[estimator]\narray = ['straight', 'straight']", "[estimator] array", "listed twice"),
+    ("[estimator]\narray = 'perturbed'", "[estimator] array = 'perturbed'", "needs a [estimator.perturbation]"),
+    ("[estimator]\narray = 'tow-path'\n[estimator.perturbation]\nmodel = 'distortion'", "[estimator] array",
+     "which the list leaves out"),
+    ("[estimator]\nshape = 1", "[estimator] shape", "unknown key"),
+    ("[estimator.perturbation]\nmodel = 'distortion'\nrandom_phase = true",
+     "[estimator.perturbation] random_phase", "fixed phase"),
+    ("[estimator.perturbation]\nmodel = 'bend'", "[estimator.perturbation] model = 'bend'", "must be one of"),
+])
+def test_maneuver_and_presumed_array_refusals_name_file_table_and_key(tmp_path, text, at, message):
+    f = tmp_path / "bad.toml"
+    f.write_text(text + "\n")
+    with pytest.raises(ctma.ScenarioError) as info:
+        ctma.load_scenario(f)
+    assert str(info.value).startswith(f"{f}: {at}"), str(info.value)
+    assert message in str(info.value), str(info.value)
+
+
+def test_estimator_defaults_and_round_trip():
+    plain = ctma.load_scenario("fig6")
+    assert plain.arrays == ("straight",) and "estimator" not in plain.to_dict()
+    assert "legs" not in plain.to_dict()["observer"]
+    d = plain.to_dict()
+    d["estimator"] = {"perturbation": {"model": "distortion", "amplitude": 5e-4}}
+    shaped = ctma.Scenario.from_dict(d)
+    assert shaped.arrays == ("perturbed",) and shaped.mode_names == plain.mode_names
+    assert ctma.Scenario.from_dict(shaped.to_dict()) == shaped
+    d["estimator"]["array"] = ["straight", "perturbed"]
+    d["constraint"].append({"label": "equality, perturbed", "speed": [1.0, 1.0]})
+    with pytest.raises(ctma.ScenarioError, match="the name of a mode of another presumed array"):
+        ctma.Scenario.from_dict(d)
