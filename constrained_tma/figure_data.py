@@ -105,7 +105,7 @@ def _paired(rows: pd.DataFrame, mode: str, successful: bool = True) -> pd.DataFr
     compares one realization under two modes."""
     unc = mode_rows(rows, UNCONSTRAINED)
     con = mode_rows(rows, mode)
-    keys = PAIR_KEYS + (["delay_std_s"] if "delay_std_s" in rows.columns else [])
+    keys = PAIR_KEYS + [k for k in ("delay_std_s", "turn_deg") if k in rows.columns]
     pairs = unc.merge(con, on=keys, suffixes=("_unc", "_con"))
     if not successful:
         return pairs

@@ -16,10 +16,9 @@ setting (``unconstrained`` solid). The theory (``theory="auto"``) is the first-o
 each presumed array's unconstrained estimate (:func:`constrained_tma.theory.turn_bias`), dashed
 in the array's colour.
 
-Like every figure it takes its simulated numbers from the table (a ``turn_deg`` column, which
-the harness writes once the turn is part of its task key; :func:`turn_table` builds such a table
-by sweeping the scenario at one turn at a time), never re-runs a solver, and never calls
-``plt.show()``.
+Like every figure it takes its simulated numbers from the table (the ``turn_deg`` column of a
+sweep over ``[sweep] turn_deg``, part of the harness's task key), never re-runs a solver, and
+never calls ``plt.show()``.
 """
 
 from __future__ import annotations
@@ -34,7 +33,7 @@ from .figure_data import FigureDataError, one_solver, scenario_rows
 from .scenario import UNCONSTRAINED, Scenario, load_scenario
 
 __all__ = ["ARRAY_COLORS", "ERROR_FLOOR", "SCENARIO", "draw_maneuver", "draw_maneuver_panels", "mode_parts",
-           "turn_errors", "turn_table"]
+           "turn_errors"]
 
 SCENARIO = "maneuver"
 ERROR_FLOOR = 1e-12  # relative errors below this are round-off: drawn on the floor
@@ -59,7 +58,7 @@ def turn_errors(rows: pd.DataFrame) -> pd.DataFrame:
     (NaN where none succeeded), and the number of rows and of failed rows."""
     if "turn_deg" not in rows.columns:
         raise FigureDataError("table has no turn_deg column: sweep a scenario with a turn axis "
-                              "(a harness with turn_deg in its key, or figure_maneuver.turn_table)")
+                              "([sweep] turn_deg, e.g. the built-in maneuver)")
     ok = rows["success"].astype(bool)
     frame = pd.DataFrame({
         "mode": rows["mode"], "turn_deg": rows["turn_deg"].astype(float),
@@ -72,21 +71,6 @@ def turn_errors(rows: pd.DataFrame) -> pd.DataFrame:
     out["rows"] = grouped.size()
     out["failed"] = grouped["failed"].sum().astype(int)
     return out.sort_index(level="turn_deg", sort_remaining=False)
-
-
-def turn_table(scenario: Scenario | str = SCENARIO, solvers=("gauss-newton",), **sweep_options) -> pd.DataFrame:
-    """The sweep table of ``scenario`` over its turns, with a ``turn_deg`` column: one
-    :func:`constrained_tma.harness.sweep` per turn (:meth:`Scenario.at_turn`), in memory.
-
-    For a harness whose task key does not hold the turn; with one that does, sweep the scenario
-    itself (its table has the column). ``sweep_options`` go to ``sweep`` (not ``out``).
-    """
-    from .harness import sweep  # the harness imports the figures' modules, not the other way
-
-    scenario = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    parts = [sweep(scenario.at_turn(turn), solvers, **sweep_options).assign(turn_deg=float(turn))
-             for turn in scenario.turns]
-    return pd.concat(parts, ignore_index=True)
 
 
 # -- drawing --------------------------------------------------------------------------------------

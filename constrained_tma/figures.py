@@ -73,6 +73,7 @@ from matplotlib.figure import Figure
 from .figure_common import SPECS, Spec, TheoryCurve, new_axes
 from .figure_data import FigureDataError, constrained_modes, scenario_rows, with_local_minima
 from .figure_efficiency import efficiency_figure
+from .figure_maneuver import draw_maneuver, draw_maneuver_panels
 from .figure_marks import Panel, finish
 from .figure_monte_carlo import range_ratio_figure, speed_figure
 from .figure_overlays import figure_theory, model_scenario
@@ -205,7 +206,9 @@ FIGURES = {
     "fig9a": ("fig8", draw_fig9a),
     "fig9b": ("fig8", draw_fig9b),
     "efficiency": ("crlb", draw_efficiency),
+    "maneuver": ("maneuver", draw_maneuver),
 }
+_MODES_DRAWN["maneuver"] = ALL_MODES  # draws every mode of its scenario: no generic ratio figure for them
 FORMATS = ("png", "svg", "pdf")
 
 # -- the generic ratio figure -------------------------------------------------------------------
@@ -266,6 +269,8 @@ def draw_panels(key: str, table: pd.DataFrame, solvers=None, *, mode: str | None
     if key == RATIO_FIGURE:
         rows, overlay, spec = _ratio_prepare(table, theory, scenario)
         return panel_figure(rows, solvers, lambda solver, ax: ratio_figure(spec, mode, rows, solver, ax, overlay))
+    if key == "maneuver":  # its own layout; the speed error, one axes per solver (both rows: draw_maneuver_panels)
+        return draw_maneuver_panels(table, solvers, parameters=("speed",), theory=theory, scenario=scenario)
     prepare, panel = _PANEL_MAKERS[key]
     prepared = prepare(table, theory, scenario)
     return panel_figure(prepared[0], solvers, lambda solver, ax: panel(prepared, solver, ax))

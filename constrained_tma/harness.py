@@ -1,9 +1,10 @@
 """The sweep engine: a scenario's sweep as tasks, solved a realization at a time, one row per task.
 
-A task is one (scenario, solver, mode, frequency, amplitude, delay_std_s, run): the scenario's
-sweep grid (frequency x amplitude x noise level x run) crossed with its modes (unconstrained and
-each constraint setting) and the solvers. The tasks of one grid point are solved on one
-realization (:meth:`Scenario.realize`, the same noise and the same phase for every mode and
+A task is one (scenario, solver, mode, frequency, amplitude, delay_std_s, turn_deg, run): the
+scenario's sweep grid (frequency x amplitude x noise level x turn x run; the turn is the first
+observer leg's heading change, :attr:`Scenario.turns`, 0 without legs) crossed with its modes
+(unconstrained and each constraint setting) and the solvers. The tasks of one grid point are
+solved on one realization (:meth:`Scenario.realize`, the same noise and the same phase for every mode and
 solver), so a ratio constrained / unconstrained (figures 6-9) compares estimates from the same
 delays.
 
@@ -74,6 +75,8 @@ class Realization:
     """One grid point of a sweep, and the (mode, solver) tasks still to solve on it.
 
     ``delay_std_s`` is the noise level (s); None: the scenario's ``[noise] delay_std_s``.
+    ``turn_deg`` is the first observer leg's heading change (deg, :attr:`Scenario.turns`); None:
+    the scenario's own.
     """
 
     frequency: float
@@ -81,6 +84,7 @@ class Realization:
     run: int
     tasks: tuple[tuple[str, str], ...]
     delay_std_s: float | None = None
+    turn_deg: float | None = None
 
 
 @dataclass(frozen=True)
@@ -94,12 +98,13 @@ class Batch:
 
 # -- expansion ------------------------------------------------------------------------------
 def _grid(scenario: Scenario):
-    """(frequency, amplitude, delay_std_s, run) of every grid point, in key order."""
+    """(frequency, amplitude, delay_std_s, turn_deg, run) of every grid point, in key order."""
     for frequency in scenario.frequencies:
         for amplitude in scenario.amplitudes:
             for delay_std_s in scenario.delay_stds:
-                for run in range(scenario.sweep["runs"]):
-                    yield frequency, amplitude, delay_std_s, run
+                for turn_deg in scenario.turns:
+                    for run in range(scenario.sweep["runs"]):
+                        yield frequency, amplitude, delay_std_s, turn_deg, run
 
 
 def task_pairs(scenario: Scenario, solvers: Sequence[str], skip=()) -> list[tuple[str, str]]:
@@ -109,20 +114,21 @@ def task_pairs(scenario: Scenario, solvers: Sequence[str], skip=()) -> list[tupl
 
 def task_keys(scenario: Scenario, solvers: Sequence[str], skip=()) -> list[tuple]:
     """Every task of the sweep as a key ``(scenario, solver, mode, frequency, amplitude,
-    delay_std_s, run)`` (:data:`~constrained_tma.storage.KEY`)."""
+    delay_std_s, turn_deg, run)`` (:data:`~constrained_tma.storage.KEY`)."""
     pairs = task_pairs(scenario, solvers, skip)
-    return [(scenario.name, solver, mode, f, a, s, run) for f, a, s, run in _grid(scenario) for mode, solver in pairs]
+    return [(scenario.name, solver, mode, f, a, s, t, run) for f, a, s, t, run in _grid(scenario)
+            for mode, solver in pairs]
 
 
 def plan(scenario: Scenario, solvers: Sequence[str], done=frozenset(), skip=()) -> list[Realization]:
     """The realizations with tasks not in ``done`` (keys as :func:`task_keys`), in grid order."""
     pairs = task_pairs(scenario, solvers, skip)
     out = []
-    for f, a, s, run in _grid(scenario):
+    for f, a, s, t, run in _grid(scenario):
         tasks = tuple((mode, solver) for mode, solver in pairs
-                      if (scenario.name, solver, mode, f, a, s, run) not in done)
+                      if (scenario.name, solver, mode, f, a, s, t, run) not in done)
         if tasks:
-            out.append(Realization(f, a, run, tasks, s))
+            out.append(Realization(f, a, run, tasks, s, t))
     return out
 
 
@@ -131,8 +137,8 @@ def unsupported(scenario: Scenario, solvers: Sequence[str], options: dict | None
     and speed bounds. Checked on the first grid point; such tasks are left out of the sweep
     rather than filling the table with rows that were never solved."""
     options = options or {}
-    f, a, s, run = next(_grid(scenario))
-    case = scenario.realize(f, a, seed=realization_seed(scenario.sweep["seed"], run), delay_std_s=s)
+    f, a, s, t, run = next(_grid(scenario))
+    case = scenario.realize(f, a, seed=realization_seed(scenario.sweep["seed"], run), delay_std_s=s, turn_deg=t)
     out = {}
     for solver in solvers:
         impl = registry.get_solver(solver)
@@ -202,6 +208,10 @@ def _noise_level(scenario: Scenario, point: Realization) -> float:
     return scenario.noise["delay_std_s"] if point.delay_std_s is None else float(point.delay_std_s)
 
 
+def _turn(scenario: Scenario, point: Realization) -> float:
+    return scenario.turns[0] if point.turn_deg is None else float(point.turn_deg)
+
+
 def describe_constraints(problem) -> str:
     """A mode's constraints as the table's ``constraints`` column: ``"; "``-joined
     :meth:`Constraint.describe` (absolute bounds in their units), ``""`` for none."""
@@ -216,7 +226,8 @@ def _row(scenario: Scenario, point: Realization, seed: int, mode: str, solver: s
     truth = case.truth if case is not None else _NAN4
     x = result.x if result is not None else _NAN4
     return {"scenario": scenario.name, "solver": solver, "mode": mode, "frequency": point.frequency,
-            "amplitude": point.amplitude, "delay_std_s": _noise_level(scenario, point), "run": point.run,
+            "amplitude": point.amplitude, "delay_std_s": _noise_level(scenario, point),
+            "turn_deg": _turn(scenario, point), "run": point.run,
             "seed": seed,
             "phase_deg": case.phase_deg if case is not None else math.nan,
             "speed_min": bounds[0], "speed_max": bounds[1], "constraints": describe_constraints(problem),
@@ -244,7 +255,7 @@ def solve_realization(scenario: Scenario, point: Realization, options: dict | No
     seed = scenario.sweep["seed"] if seed is None else seed
     try:
         case = scenario.realize(point.frequency, point.amplitude, seed=realization_seed(seed, point.run),
-                                delay_std_s=_noise_level(scenario, point))
+                                delay_std_s=_noise_level(scenario, point), turn_deg=_turn(scenario, point))
     except Exception as exc:  # every task of this point records why, and the sweep goes on
         message = f"realization failed: {type(exc).__name__}: {exc}"
         return [_row(scenario, point, seed, mode, solver, None, None, message) for mode, solver in point.tasks]
@@ -360,7 +371,7 @@ def _run(scenario: Scenario, solvers, options, skip, done: set, executor: Execut
 
 def sort_table(table: pd.DataFrame, scenario: Scenario | None = None) -> pd.DataFrame:
     """Rows by scenario, solver (registry order), mode (the scenario's order), frequency, amplitude,
-    noise level, run."""
+    noise level, turn, run."""
     solver_rank = {name: i for i, name in enumerate(registry.names())}
     modes = scenario.mode_names if scenario is not None else ["unconstrained"]
     mode_rank = {name: i for i, name in enumerate(modes)}
@@ -369,7 +380,8 @@ def sort_table(table: pd.DataFrame, scenario: Scenario | None = None) -> pd.Data
         "_mode": table["mode"].map(lambda m: mode_rank.get(m, len(mode_rank))),
     }, index=table.index)
     order = pd.concat([table, ranks], axis=1).sort_values(
-        ["scenario", "_solver", "solver", "_mode", "mode", "frequency", "amplitude", "delay_std_s", "run"],
+        ["scenario", "_solver", "solver", "_mode", "mode", "frequency", "amplitude", "delay_std_s", "turn_deg",
+         "run"],
         kind="stable").index
     return table.loc[order].reset_index(drop=True)
 

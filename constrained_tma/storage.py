@@ -15,9 +15,12 @@ A sweep's output is a table file, ``OUT.parquet`` or ``OUT.csv``. Beside it, the
 
 The table file is rewritten (atomically, from every part) when a sweep completes; it holds
 every row of the store, so a rerun with another solver adds that solver's rows. The task key
-is (scenario, solver, mode, frequency, amplitude, delay_std_s, run); frequencies, amplitudes and
-noise levels are kept as float64 bit for bit (Parquet, and CSV through ``repr``), so a rerun
-finds its finished tasks.
+is (scenario, solver, mode, frequency, amplitude, delay_std_s, turn_deg, run); frequencies,
+amplitudes, noise levels and turns are kept as float64 bit for bit (Parquet, and CSV through
+``repr``), so a rerun finds its finished tasks. ``turn_deg`` is the first observer leg's
+heading change (deg, :attr:`Scenario.turns`; 0 for a scenario without legs); a table written
+before it joined the key reads with ``turn_deg = 0`` (its scenarios had no legs), and a store
+written before is refused by its provenance's key.
 
 Table versions
     Version 2 (general constraints, eq. 4.8) added the ``constraints`` column (each mode's
@@ -48,7 +51,7 @@ from .constraints import Constraint, speed
 
 __all__ = ["COLUMNS", "KEY", "TABLE_VERSION", "StoreError", "TableStore", "read_table", "to_frame", "write_table"]
 
-KEY = ("scenario", "solver", "mode", "frequency", "amplitude", "delay_std_s", "run")
+KEY = ("scenario", "solver", "mode", "frequency", "amplitude", "delay_std_s", "turn_deg", "run")
 TABLE_VERSION = 2
 
 # The sweep table's columns (the shared contract, common brief) and their dtypes.
@@ -57,7 +60,7 @@ _POLAR = ("range", "bearing", "speed", "course")
 _END = ("range", "bearing")  # at the last sample time (the end of the window) as well as at t = 0
 COLUMNS: dict[str, str] = {
     "scenario": "str", "solver": "str", "mode": "str", "frequency": "float64", "amplitude": "float64",
-    "delay_std_s": "float64", "run": "int64", "seed": "int64", "phase_deg": "float64",
+    "delay_std_s": "float64", "turn_deg": "float64", "run": "int64", "seed": "int64", "phase_deg": "float64",
     "speed_min": "float64", "speed_max": "float64", "constraints": "str",
     "success": "bool", "status": "str", "message": "str", "iterations": "int64",
     "evaluations": "int64", "solve_time": "float64", "cost": "float64", "max_violation": "float64",
@@ -85,6 +88,8 @@ def to_frame(rows) -> pd.DataFrame:
     frame = rows.copy() if isinstance(rows, pd.DataFrame) else pd.DataFrame(list(rows))
     if "constraints" not in frame and "speed_min" in frame:  # a version-1 table (module docstring)
         frame["constraints"] = _speed_constraints(frame["speed_min"], frame["speed_max"])
+    if "turn_deg" not in frame and "frequency" in frame:  # before the turn axis: no legs, no turn
+        frame["turn_deg"] = 0.0
     for name in COLUMNS:
         if name not in frame:
             frame[name] = pd.Series(dtype=COLUMNS[name], index=frame.index)

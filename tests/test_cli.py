@@ -294,7 +294,7 @@ def test_reproduce_quick_writes_tables_figures_and_report(tmp_path, capsys):
     code, stdout, err = run_cli(capsys, "reproduce", "--quick", "--solver", "gauss-newton", "--out", out,
                                 "--workers", "1", "--quiet")
     assert code == 0, err
-    names = {"fig4", "fig5", "fig6", "fig7", "fig8", "crlb"}       # every figure's scenario
+    names = {"fig4", "fig5", "fig6", "fig7", "fig8", "crlb", "maneuver"}   # every figure's scenario
     assert {p.stem for p in out.glob("*.parquet")} == names
     assert (out / "report.md").is_file()
     assert {p.stem.split("_")[0] for p in out.glob("*.png")} >= {"fig4", "fig6a", "fig8", "fig9b", "efficiency"}

@@ -83,7 +83,19 @@ def sweep_rows(scenario_name, frequencies, amplitudes, runs: int, solvers, level
 
 @pytest.fixture(scope="module")
 def tables() -> dict[str, pd.DataFrame]:
-    return {name: sweep_rows(name, solvers=SOLVERS, **grid) for name, grid in GRIDS.items()}
+    out = {name: sweep_rows(name, solvers=SOLVERS, **grid) for name, grid in GRIDS.items()}
+    out["maneuver"] = maneuver_rows()
+    return out
+
+
+def maneuver_rows() -> pd.DataFrame:
+    """The maneuver figure's table at four turns: sweep_rows of the scenario at each turn, with
+    the turn column the harness writes."""
+    data = ctma.load_scenario("maneuver").to_dict()
+    data["sweep"]["turn_deg"] = [-0.1, 0.0, 0.03, 1.0]
+    scn = ctma.Scenario.from_dict(data, source="<small maneuver>")
+    return pd.concat([sweep_rows(scn.at_turn(t), [1.0], [0.0], 1, SOLVERS).assign(turn_deg=t) for t in scn.turns],
+                     ignore_index=True)
 
 
 def _line(ax, label):

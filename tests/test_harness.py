@@ -365,3 +365,21 @@ def closed_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
+
+
+def test_the_turn_axis_is_part_of_the_task_key(tmp_path):
+    data = ctma.load_scenario("maneuver").to_dict()
+    data["sweep"]["turn_deg"] = [0.0, 1.0, -1.0]
+    scn = ctma.Scenario.from_dict(data, source="<tiny maneuver>")
+    out = tmp_path / "maneuver.parquet"
+    table = harness.sweep(scn, ["gauss-newton"], out=out, progress=False)
+    assert len(table) == 3 * len(scn.mode_names) and sorted(table["turn_deg"].unique()) == [-1.0, 0.0, 1.0]
+    assert not table.duplicated(list(storage.KEY)).any()
+    again = harness.sweep(scn, ["gauss-newton"], out=out, progress=False)  # resumed: nothing left to solve
+    pd.testing.assert_frame_equal(again.drop(columns="solve_time"), table.drop(columns="solve_time"))
+    for turn, rows in table.groupby("turn_deg"):  # each row solved on the scenario at its turn
+        case = scn.at_turn(turn).realize()
+        row = rows[rows["mode"] == "unconstrained"].iloc[0]
+        expected = ctma.solve(case.modes["unconstrained"], "gauss-newton").x
+        np.testing.assert_allclose(row[["x_rx", "x_ry", "x_vx", "x_vy"]].to_numpy(float), expected, rtol=1e-12)
+    assert {key[6] for key in harness.task_keys(ctma.load_scenario("fig6"), ["gauss-newton"])} == {0.0}

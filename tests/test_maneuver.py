@@ -294,13 +294,14 @@ def test_builtin_maneuver_and_its_turn_axis():
 def test_maneuver_figure_draws_the_tables_errors_and_the_first_order_bias():
     pytest.importorskip("matplotlib")
     from constrained_tma.figure_data import FigureDataError
-    from constrained_tma.figure_maneuver import ERROR_FLOOR, draw_maneuver, mode_parts, turn_table
+    from constrained_tma.figure_maneuver import ERROR_FLOOR, draw_maneuver, mode_parts
+    from constrained_tma.harness import sweep
 
     scenario = ctma.load_scenario("maneuver")
     data = scenario.to_dict()
     data["sweep"]["turn_deg"] = [-0.1, 0.0, 0.03, 1.0]
     small = ctma.Scenario.from_dict(data, source="<small maneuver>")
-    table = turn_table(small, ["gauss-newton"])
+    table = sweep(small, ["gauss-newton"])
     assert sorted(table["turn_deg"].unique()) == [-0.1, 0.0, 0.03, 1.0]
     assert len(table) == 4 * len(small.mode_names)
     fig = draw_maneuver(table, scenario=small)
@@ -328,12 +329,13 @@ def test_maneuver_figure_axes_given_theory_and_solver_panels():
     pytest.importorskip("matplotlib")
     from matplotlib.figure import Figure
 
-    from constrained_tma.figure_maneuver import draw_maneuver, draw_maneuver_panels, turn_table
+    from constrained_tma.figure_maneuver import draw_maneuver, draw_maneuver_panels
+    from constrained_tma.harness import sweep
 
     data = ctma.load_scenario("maneuver").to_dict()
     data["sweep"]["turn_deg"] = [0.0, 0.1]
     small = ctma.Scenario.from_dict(data, source="<small maneuver>")
-    table = turn_table(small, ["gauss-newton", "sqp-box"])
+    table = sweep(small, ["gauss-newton", "sqp-box"])
     fig = Figure()
     left, right = fig.subplots(1, 2)
     x, y = np.array([0.0, 0.1]), np.array([1e-3, 2e-2])
