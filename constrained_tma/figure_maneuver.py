@@ -30,7 +30,7 @@ from matplotlib.lines import Line2D
 
 from . import theory as theory_
 from .figure_data import FigureDataError, one_solver, scenario_rows
-from .scenario import UNCONSTRAINED, Scenario, load_scenario
+from .scenario import UNCONSTRAINED, Scenario
 
 __all__ = ["ARRAY_COLORS", "ERROR_FLOOR", "SCENARIO", "draw_maneuver", "draw_maneuver_panels", "mode_parts",
            "turn_errors"]
