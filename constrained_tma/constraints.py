@@ -58,7 +58,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .geometry import array_frame, wrap_deg
+from .geometry import array_frame
 
 __all__ = [
     "Bound", "BoundFunctional", "Constraint", "Functional", "UserFunctional",

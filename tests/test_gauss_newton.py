@@ -139,7 +139,7 @@ def test_both_iterations_recover_the_truth_under_a_true_equality(name, options):
 def test_paper_iteration_is_the_one_the_figure_7a_limitation_was_measured_with():
     """The paper's iteration (double-root equality slack, no curvature) still crawls on figure 7a:
     lambda runs to its cap while the bound is missed (the diagnosis of the issue)."""
-    f, problem = 1.0, figure_scenario("rotation", 5e-3).realize(frequency=1.0).modes["equality"]
+    problem = figure_scenario("rotation", 5e-3).realize(frequency=1.0).modes["equality"]
     paper = ctma.solve(problem, "gauss-newton", **PAPER)
     default = ctma.solve(problem, "gauss-newton")
     assert not paper.success and paper.status in (ctma.Status.INFEASIBLE, ctma.Status.MAX_ITERATIONS)
