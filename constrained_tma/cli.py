@@ -198,8 +198,12 @@ def cmd_figure(args) -> int:
         table = table[[math.isclose(v, args.delay_std, rel_tol=1e-9) for v in table["delay_std_s"]]]
         if table.empty:
             raise ValueError(f"--delay-std {args.delay_std:g}: not in the table (it holds {', '.join(f'{v:g}' for v in levels)})")
+    many = solver is None and table["solver"].nunique() > 1   # side by side, one axes per solver
     if generic:
-        figure = figures.draw_ratio(table, args.mode, solver=solver, scenario=scenario)
+        figure = (figures.draw_panels(figures.RATIO_FIGURE, table, mode=args.mode, scenario=scenario) if many
+                  else figures.draw_ratio(table, args.mode, solver=solver, scenario=scenario))
+    elif many and args.name not in figures.OVERLAY_FIGURES:
+        figure = figures.draw_panels(args.name, table, scenario=scenario)
     else:
         figure = draw(table, solver=solver, scenario=scenario)
     out = Path(args.out or f"{args.name if not generic or args.mode is None else 'ratio_' + args.mode}.png")

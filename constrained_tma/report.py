@@ -39,8 +39,11 @@ __all__ = ["TIME_SHIFT_MS", "COST_GAP_TOL", "COST_FLOOR", "shifted_geometric_mea
 # sub-millisecond solves from dominating the mean through their logarithms.
 TIME_SHIFT_MS = 10.0
 # A solve whose cost exceeds the best of all solvers on the same task by more than this
-# relative amount has most likely stopped in another local minimum.
-COST_GAP_TOL = 1e-6
+# relative amount has most likely stopped in another local minimum. Not 1e-6: a solver within
+# the front door's feasibility tolerance (1e-6 of a bound's scale) outside an active bound buys
+# cost by |mu| * violation, measured up to 1.1e-6 relative on figure 8 (equality), while the
+# local minima seen are 1e-4 to 25% above the best.
+COST_GAP_TOL = 1e-5
 # Denominator floor of the relative cost gap: a noise-free, unperturbed task has a zero minimum.
 COST_FLOOR = 1e-12
 UNITS = {"range": "L", "bearing": "deg", "speed": "L/s", "course": "deg"}

@@ -103,7 +103,7 @@ def expected_numbers(table: pd.DataFrame) -> dict:
                 "max violation (scaled)": max(r["max_violation"] for r in ok),
                 **{f"RMS {p} ({u})": math.sqrt(sum(r[f"err_{p}"] ** 2 for r in ok) / len(ok))
                    for p, u in PARAMS.items()},
-                "max cost gap": max(gaps), "gaps > 1e-06": sum(g > 1e-6 for g in gaps),
+                "max cost gap": max(gaps), "gaps > 1e-05": sum(g > 1e-5 for g in gaps),
                 "mirrors": sum(r["mirror"] for r in ok),
             }
     return out
@@ -143,7 +143,7 @@ def test_cost_gap_flags_the_local_minimum_and_ignores_failures(written):
     # beta is 1e-3 above alpha on every run-1 task; the failed beta row with cost 1e-3 sets no minimum,
     # else alpha's gap on that task would be ~1e3.
     assert float(accuracy[("beta", "unconstrained")]["max cost gap"]) == pytest.approx(1e-3, rel=1e-2)
-    assert accuracy[("beta", "equality")]["gaps > 1e-06"] == str(len(FREQUENCIES))
+    assert accuracy[("beta", "equality")]["gaps > 1e-05"] == str(len(FREQUENCIES))
     assert float(accuracy[("alpha", "equality")]["max cost gap"]) < 1e-6
 
 
@@ -301,7 +301,7 @@ def test_cost_gaps_of_one_solver_over_two_noise_levels_are_zero():
     across = (table["cost"] - table.groupby(keys)["cost"].transform("min")) / table["cost"]
     assert (across > report.COST_GAP_TOL).sum() == len(table) // 2
     summary = report.summarize(table)
-    assert summary["gaps > 1e-06"].tolist() == [0] and summary["max cost gap"].tolist() == [0.0]
+    assert summary["gaps > 1e-05"].tolist() == [0] and summary["max cost gap"].tolist() == [0.0]
     assert (report.cost_gaps(table) == 0.0).all()
 
 
