@@ -23,8 +23,9 @@ def _resolve_options(solver, options: dict) -> tuple[np.ndarray | None, dict]:
         raise ValueError(f"solver {solver.name!r} has no option {', '.join(map(repr, unknown))}; valid: {valid}")
     merged = {**solver.defaults, **options}
     max_it = merged.get("max_iterations")
-    if max_it is not None and (not isinstance(max_it, (int, np.integer)) or isinstance(max_it, bool) or max_it < 1):
-        raise ValueError(f"max_iterations must be a positive integer, got {max_it!r}")
+    if "max_iterations" in merged and (not isinstance(max_it, (int, np.integer)) or isinstance(max_it, bool)
+                                       or max_it < 1):
+        raise ValueError(f"solver {solver.name!r}: max_iterations must be a positive integer, got {max_it!r}")
     if x0 is not None:
         x0 = np.array(x0, dtype=float)
         if x0.shape != (STATE_SIZE,) or not np.all(np.isfinite(x0)):

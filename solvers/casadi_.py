@@ -177,6 +177,12 @@ def multipliers(problem, x, lam_g) -> dict[str, float]:
     return out
 
 
+def _iteration_limit(solver: str, value) -> None:
+    """``max_iterations`` (IPOPT's ``max_iter``) must be an integer >= 1 (not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{solver}: max_iterations must be an integer >= 1, got {value!r}")
+
+
 class Ipopt(Solver):
     """IPOPT through CasADi ``nlpsol``; see the module docstring."""
 
@@ -189,6 +195,7 @@ class Ipopt(Solver):
     }
 
     def check(self, problem, options) -> None:
+        _iteration_limit(self.name, options["max_iterations"])
         if options["hessian"] not in HESSIANS:
             raise ValueError(f"ipopt: hessian must be one of {', '.join(map(repr, HESSIANS))}, "
                              f"got {options['hessian']!r}")

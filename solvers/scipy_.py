@@ -121,6 +121,12 @@ def _positive_number(solver: str, name: str, value) -> None:
         raise ValueError(f"{solver}: {name} must be a positive number, got {value!r}")
 
 
+def _iteration_limit(solver: str, value) -> None:
+    """``max_iterations`` (scipy's ``max_nfev`` / ``maxiter``) must be an integer >= 1 (not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{solver}: max_iterations must be an integer >= 1, got {value!r}")
+
+
 def _valid_x_scale(x_scale) -> bool:
     if x_scale is None or (isinstance(x_scale, str) and x_scale == "jac"):
         return True
@@ -170,7 +176,8 @@ class ScipyLeastSquares(Solver):
             raise ValueError(f"Method {self.name!r} doesn't support constraints (speed bounds or any "
                              f"bound of eq. 4.8); got: {described}. Use problem.with_constraints() for "
                              "none, or a constrained solver such as 'scipy-slsqp', 'ipopt' or 'gauss-newton'.")
-        if options["method"] not in LSQ_METHODS:
+        _iteration_limit(self.name, options["max_iterations"])
+        if not isinstance(options["method"], str) or options["method"] not in LSQ_METHODS:
             raise ValueError(f"{self.name}: method must be one of {', '.join(map(repr, LSQ_METHODS))}, "
                              f"got {options['method']!r}")
         for key in ("ftol", "xtol", "gtol"):
@@ -202,6 +209,7 @@ class ScipySlsqp(Solver):
     }
 
     def check(self, problem, options) -> None:
+        _iteration_limit(self.name, options["max_iterations"])
         _positive_number(self.name, "ftol", options["ftol"])
 
     def run(self, problem, x0, options) -> Outcome:

@@ -175,14 +175,21 @@ class _Sqp(Solver):
         raise NotImplementedError
 
     def check(self, problem, options) -> None:
+        limit = options["max_iterations"]
+        if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:
+            raise ValueError(f"solver {self.name!r}: option max_iterations must be an integer >= 1, got {limit!r}")
         for key in ("tol", "feas_rtol", "initial_trust_radius"):
             value = options[key]
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0.0 \
-                    or not np.isfinite(value):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                    or not np.isfinite(value) or not value > 0.0:
                 raise ValueError(f"solver {self.name!r}: option {key} must be a positive number, got {value!r}")
         if options["qp_options"] is not None and not isinstance(options["qp_options"], dict):
-            raise ValueError(f"solver {self.name!r}: qp_options must be a dict, got {options['qp_options']!r}")
-        self.stepper(options)  # an unknown backend or via raises ValueError here, before solving
+            raise ValueError(f"solver {self.name!r}: option qp_options must be a dict or None, "
+                             f"got {options['qp_options']!r}")
+        try:
+            self.stepper(options)  # an unknown backend or via raises ValueError here, before solving
+        except ValueError as exc:  # name the solver; the step classes name the option and value
+            raise ValueError(f"solver {self.name!r}: option {exc}") from None
 
     def run(self, problem, x0, options) -> Outcome:
         # Non-finite residuals, trial points and steps are tested for, not warned about.

@@ -76,6 +76,62 @@ def recovered(x, truth, rtol: float = RECOVERY_RTOL) -> bool:
                 and np.linalg.norm(x[2:] - truth[2:]) <= rtol * np.linalg.norm(truth[2:]))
 
 
+def mirror_of(truth, heading_deg: float) -> np.ndarray:
+    """The truth reflected across the observer's straight track (through the origin, heading
+    clockwise from north): a straight array measures the same angles from both sides of its
+    axis, so this is the other zero-residual point of a straight-array case."""
+    d = np.array([np.sin(np.radians(heading_deg)), np.cos(np.radians(heading_deg))])
+    reflect = 2.0 * np.outer(d, d) - np.eye(2)
+    return np.concatenate([reflect @ np.asarray(truth[:2]), reflect @ np.asarray(truth[2:])])
+
+
+# A success within this of the truth but not within RECOVERY_RTOL "stops short" of it (the
+# largest measured: ipopt, 2.4e-4 at forward-60 "lower" from near the truth).
+SHORT_RTOL = 1e-3
+
+
+class Departure(AssertionError):
+    """A straight-array result departing from the truth; each kind its own type so that a
+    strict xfail pins *how* a solver departs (``raises=``) and another departure fails."""
+
+
+class Unsuccessful(Departure):
+    """A non-success status."""
+
+
+class AtMirror(Departure):
+    """A success at the mirror of the truth (:func:`mirror_of`)."""
+
+
+class StopsShort(Departure):
+    """A success off the truth by more than RECOVERY_RTOL and at most SHORT_RTOL."""
+
+
+class ElsewhereMinimum(Departure):
+    """A success at another point (neither the truth, nor short of it, nor its mirror)."""
+
+
+def relative_error(x, truth) -> float:
+    """The larger of the position and velocity errors, each relative to the truth's norm."""
+    x, truth = np.asarray(x), np.asarray(truth)
+    return float(max(np.linalg.norm(x[:2] - truth[:2]) / np.linalg.norm(truth[:2]),
+                     np.linalg.norm(x[2:] - truth[2:]) / np.linalg.norm(truth[2:])))
+
+
+def assert_recovers(res, truth, heading_deg: float) -> None:
+    """Success at the truth to RECOVERY_RTOL, else the :class:`Departure` naming how it fails."""
+    if not res.success:
+        raise Unsuccessful(f"{res.status.name}: {res.message}")
+    if recovered(res.x, truth):
+        return
+    error = relative_error(res.x, truth)
+    if recovered(res.x, mirror_of(truth, heading_deg)):
+        raise AtMirror(f"success at the mirror of the truth (relative error {error:.1e})")
+    if error <= SHORT_RTOL:
+        raise StopsShort(f"success {error:.1e} relative off the truth")
+    raise ElsewhereMinimum(f"success {error:.1e} relative off the truth, cost {res.cost:.3e}")
+
+
 def solver_param(name: str, *values, known: str | None = None, raises=None, **kwargs):
     """A pytest param for one solver: skipped with the install hint when the solver is not
     installed (never silently absent), a strict xfail with ``known`` as its reason (and, with

@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 import pytest
-from catalogue import STRAIGHT, near, recovered, straight_problems, straight_scenario
+from catalogue import STRAIGHT, AtMirror, assert_recovers, near, straight_problems, straight_scenario
 from scipy.optimize import NonlinearConstraint, minimize
 
 import constrained_tma as ctma
@@ -32,9 +32,11 @@ SOLVERS = {  # id -> (solver, options): the variants beyond each solver's defaul
 # Known failures (strict: a change of behaviour shows up). IPOPT's exact Hessian is indefinite
 # far from the optimum; its inertia-corrected steps cross the array axis to the (equally
 # zero-residual) mirror solution. The default Gauss-Newton Hessian does not, here.
+# Each pins its departure (``raises=``: catalogue.AtMirror, a success at the reflection of the
+# truth across the observer's track to 1e-6; another departure fails the test).
 KNOWN = {
-    ("ipopt-exact", "short-range", "unconstrained"): "ipopt (exact Hessian) jumps to the mirror solution",
-    ("ipopt-exact", "forward-quarter", "equality"): "ipopt (exact Hessian) jumps to the mirror solution",
+    ("ipopt-exact", "short-range", "unconstrained"): (AtMirror, "ipopt (exact Hessian) jumps to the mirror solution"),
+    ("ipopt-exact", "forward-quarter", "equality"): (AtMirror, "ipopt (exact Hessian) jumps to the mirror solution"),
 }
 
 # Tolerances: truth recovery is the catalogue's RECOVERY_RTOL (1e-6), in position and in
@@ -53,7 +55,8 @@ def catalogue(*modes: str) -> list:
             for case in STRAIGHT:
                 marks = [NEEDS_CASADI] if solver == "ipopt" else []
                 if (solver_id, case, mode) in KNOWN:
-                    marks.append(pytest.mark.xfail(reason=KNOWN[solver_id, case, mode], strict=True))
+                    raises, reason = KNOWN[solver_id, case, mode]
+                    marks.append(pytest.mark.xfail(reason=reason, strict=True, raises=raises))
                 params.append(pytest.param(solver, options, case, mode, marks=marks,
                                            id=f"{solver_id}-{case}-{mode}"))
     return params
@@ -69,8 +72,7 @@ def fig6():
 def test_recovers_truth_from_initial_fix(solver, options, case, mode):
     truth_case, problems = straight_problems(case)
     res = ctma.solve(problems[mode], solver, **options)
-    assert res.success, res.message
-    assert recovered(res.x, truth_case.truth)
+    assert_recovers(res, truth_case.truth, STRAIGHT[case]["heading"])
 
 
 @pytest.mark.parametrize("solver, options, case, mode", catalogue("equality"))
@@ -81,8 +83,7 @@ def test_recovers_truth_with_speed_fixed(solver, options, case, mode):
     # with every constrained solver here and with gauss-newton.
     truth_case, problems = straight_problems(case)
     res = ctma.solve(problems[mode], solver, x0=near(truth_case.truth), **options)
-    assert res.success, res.message
-    assert recovered(res.x, truth_case.truth)
+    assert_recovers(res, truth_case.truth, STRAIGHT[case]["heading"])
 
 
 @pytest.mark.skipif(not HAS_CASADI, reason="the comparison needs ipopt (casadi)")
@@ -290,12 +291,20 @@ def _newton_kkt(cost, y, active, steps: int = 30):
 # (the references take ~1 s each).
 FAST_GENERAL = {("northbound", name) for name in ("speed-equality", "course-arc", "course-wide-arc",
                                                    "bearing-end-arc", "range-end-upper", "offset0", "mixed")}
-GENERAL_KNOWN = {  # strict: a change of behaviour shows up
-    ("scipy-slsqp", "fig7", "speed-lower"): "slsqp: another local minimum, 1.9e-3 above the reference",
+class AboveReference(AssertionError):
+    """A feasible, non-mirror success whose cost is above the reference's."""
+
+
+# Strict, pinned: a success, feasible, not at the mirror, and its relative cost gap to the
+# reference is the one given (to 2 digits, asserted inside the test) before AboveReference is
+# raised; any other departure is a plain AssertionError, which fails the test.
+GENERAL_KNOWN = {  # (solver, case, constraints) -> (cost gap over the reference's cost, reason)
+    ("scipy-slsqp", "fig7", "speed-lower"): (1.9e-3, "slsqp: another local minimum, 1.9e-3 above the reference"),
 }
 GENERAL = [pytest.param(solver, case, name, id=f"{solver}-{case}-{name}",
                         marks=([NEEDS_CASADI] if solver == "ipopt" else [])
-                        + ([pytest.mark.xfail(strict=True, reason=GENERAL_KNOWN[solver, case, name])]
+                        + ([pytest.mark.xfail(strict=True, reason=GENERAL_KNOWN[solver, case, name][1],
+                                              raises=AboveReference)]
                            if (solver, case, name) in GENERAL_KNOWN else [])
                         + ([] if (case, name) in FAST_GENERAL else [pytest.mark.slow]))
            for case in GENERAL_CASES for name in general_constraints(GENERAL_CASES[case]())
@@ -312,8 +321,11 @@ def test_general_bounds_reach_the_reference_optimum(solver, case, constraints):
     assert res.max_violation <= FEASIBILITY_RTOL
     assert not ctma.is_mirror(res.x, problem)
     best = problem.cost(reference)
-    assert abs(res.cost - best) <= REFERENCE_COST_RTOL * best + REFERENCE_COST_ATOL, \
-        f"cost {res.cost!r} vs reference {best!r}: {(res.cost - best) / best:+.1e}"
+    if (solver, case, constraints) in GENERAL_KNOWN:
+        gap = GENERAL_KNOWN[solver, case, constraints][0]
+        assert (res.cost - best) / best == pytest.approx(gap, abs=0.05 * gap), f"{(res.cost - best) / best:+.2e}"
+    if abs(res.cost - best) > REFERENCE_COST_RTOL * best + REFERENCE_COST_ATOL:
+        raise AboveReference(f"cost {res.cost!r} vs reference {best!r}: {(res.cost - best) / best:+.1e}")
 
 
 # -- the rows of bound_forms against q.value ------------------------------------------------------

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 import constrained_tma as ctma
-from catalogue import BOUNDS, STRAIGHT, figure_scenario, near, recovered, solver_param, straight_problems
+from catalogue import (BOUNDS, RECOVERY_RTOL, SHORT_RTOL, STRAIGHT, StopsShort, assert_recovers, figure_scenario, near,
+                       recovered, relative_error, solver_param, straight_problems)
 from constrained_tma import solvers
 
 CONSTRAINED = [name for name in solvers.names() if name != "scipy-lsq"]
@@ -26,19 +27,16 @@ COST_RTOL = 1e-6             # relative to the best cost any solver reached on t
 # positions differ by up to 4e-4 L between converged solvers.
 POSITION_ATOL = {"distortion": 1e-4, "rotation": 1e-3}
 
-# Known departures, each a strict xfail so a change of behaviour shows up.
-KNOWN_STRAIGHT = {
-    # ipopt's first steps from the fix cross the array axis to the mirror solution (zero
-    # residual too). Since its default Gauss-Newton Hessian and phase one, only
-    # short-range "upper" still does; unconstrained, inequality and forward-quarter equality pass.
-    ("ipopt", "short-range", "upper"): "ipopt jumps to the mirror solution",
-}
-# With the truth exactly on a bound (modes "upper" and "lower": the unconstrained optimum sits on
-# the boundary with a zero multiplier) IPOPT's interior-point iterates stop ~1e-5 short of it.
-KNOWN_STRAIGHT.update({("ipopt", case, mode): "ipopt: degenerate active bound, stops ~1e-5 relative off"
-                       for case in ("forward-quarter", "aft-crossing", "closing", "port-side", "forward-60")
-                       for mode in ("upper", "lower")})
-KNOWN_STRAIGHT[("ipopt", "short-range", "lower")] = "ipopt: degenerate active bound, stops ~1e-5 relative off"
+# Known departures, each a strict xfail pinning how the solver departs (``raises=``: a success
+# short of the truth, at its mirror, elsewhere, or a failed status are different exceptions of
+# catalogue.py, so another departure fails the test). With the truth exactly on a bound (modes
+# "upper" and "lower": the unconstrained optimum sits on the boundary with a zero multiplier)
+# IPOPT's interior-point iterates stop 1.6e-6 to 2.4e-4 relative short of it (measured from
+# the catalogue's starts). short-range "upper", once at the mirror, now stops short like the rest.
+KNOWN_STRAIGHT: dict[tuple[str, str, str], tuple[type, str]] = {
+    ("ipopt", case, mode): (StopsShort, "ipopt: degenerate active bound, stops 1e-6..1e-3 relative off")
+    for case in ("forward-quarter", "aft-crossing", "closing", "port-side", "short-range", "forward-60")
+    for mode in ("upper", "lower")}
 # (gauss-newton's crawl in the fixed-speed valley of the rotation grid is gone with its curvature
 # rows; ipopt's local minimum at 0.25 and mirror at 2.0 with its Gauss-Newton Hessian.)
 KNOWN_PERTURBED: dict = {}
@@ -47,14 +45,20 @@ KNOWN_PERTURBED: dict = {}
 def start_for(problem, truth):
     """Modes with S_min > 0 start near the truth: at the fix v = 0 a binding lower bound has no
     usable gradient, and the straight-array problem with the speed held up has other local
-    minima (e.g. course 255 instead of 45 at forward-60) that some solvers reach from there.
-    ``problem.speed_bounds`` is ``(S_min, S_max)`` of the speed constraint (None -> 0 / inf)."""
+    minima (e.g. course 255 instead of 45 at forward-60) that some solvers reach from there
+    (:data:`FROM_THE_FIX` pins which). ``problem.speed_bounds`` is ``(S_min, S_max)`` of the
+    speed constraint (None -> 0 / inf)."""
     if problem.speed_bounds is not None and problem.speed_bounds[0] > 0.0:
         return near(truth)
     return problem.x0
 
 
-STRAIGHT_PARAMS = [solver_param(name, case, mode, known=KNOWN_STRAIGHT.get((name, case, mode)))
+def _known(name, case, mode):
+    raises, reason = KNOWN_STRAIGHT.get((name, case, mode), (None, None))
+    return {"known": reason, "raises": raises}
+
+
+STRAIGHT_PARAMS = [solver_param(name, case, mode, **_known(name, case, mode))
                    for name in solvers.names() for case in STRAIGHT
                    for mode in ["unconstrained", *BOUNDS] if name in CONSTRAINED or mode == "unconstrained"]
 
@@ -64,9 +68,48 @@ def test_recovers_the_truth_on_straight_arrays(solver, case, mode):
     truth_case, problems = straight_problems(case)
     problem = problems[mode]
     res = ctma.solve(problem, solver, x0=start_for(problem, truth_case.truth))
-    assert res.success, res.message
-    assert recovered(res.x, truth_case.truth)
+    assert_recovers(res, truth_case.truth, STRAIGHT[case]["heading"])
     assert not ctma.is_mirror(res.x, problem)
+
+
+# What the modes with S_min > 0 return from problem.x0 (the zero-velocity fix, as the harness
+# starts), measured: every entry is a SUCCESS, "short" 1e-6..1e-3 relative off the truth, or at
+# another local minimum of the straight-array problem with the speed held up, given by its
+# cost over the cost at x0 (the truth's cost is 0: noise-free), to 1 % (about 2 digits). Every
+# solver that reaches a local minimum reaches the same one (the same ratio): forward-quarter
+# course 335 deg at the true speed; forward-60 course 255 deg at the true speed, and course
+# 271 deg on S_min = 0.5 S_true ("band"). Entries not listed recover the truth.
+_FIX_MINIMA = {("forward-quarter", "equality"): 2.95e-5, ("forward-quarter", "lower"): 2.95e-5,
+               ("forward-60", "equality"): 3.10e-5, ("forward-60", "lower"): 3.10e-5,
+               ("forward-60", "band"): 1.62e-5}
+FROM_THE_FIX: dict[tuple[str, str, str], float | str] = {
+    **{(name, case, mode): ratio for name in ("gauss-newton", "sqp-box", "sqp-soc")
+       for (case, mode), ratio in _FIX_MINIMA.items()},
+    **{("scipy-slsqp", case, mode): ratio for (case, mode), ratio in _FIX_MINIMA.items()
+       if (case, mode) != ("forward-quarter", "equality")},    # slsqp recovers that one
+    ("ipopt", "forward-60", "lower"): "short",                 # ipopt recovers every other one
+}
+FIX_MODES = [mode for mode, (lo, _) in BOUNDS.items() if lo > 0.0]   # the others start at x0 above
+
+
+@pytest.mark.parametrize("solver, case, mode", [solver_param(name, case, mode) for name in CONSTRAINED
+                                                for case in STRAIGHT for mode in FIX_MODES])
+def test_bounded_straight_arrays_from_the_fix(solver, case, mode):
+    truth_case, problems = straight_problems(case)
+    problem, truth = problems[mode], truth_case.truth
+    res = ctma.solve(problem, solver)    # x0 = problem.x0
+    assert res.status is ctma.Status.SUCCESS, res.message
+    assert res.max_violation <= FEASIBILITY_RTOL
+    assert not ctma.is_mirror(res.x, problem)
+    expected = FROM_THE_FIX.get((solver, case, mode))
+    error = relative_error(res.x, truth)
+    if expected is None:
+        assert recovered(res.x, truth), f"{error:.1e} relative off the truth"
+    elif expected == "short":
+        assert RECOVERY_RTOL < error <= SHORT_RTOL, f"{error:.1e} relative off the truth"
+    else:
+        assert error > SHORT_RTOL
+        assert res.cost / problem.cost(problem.x0) == pytest.approx(expected, rel=0.01)
 
 
 PERTURBED = [(model, amplitude, f, mode) for model, amplitude in [("distortion", 1e-3), ("rotation", 5e-3)]
