@@ -82,7 +82,10 @@ Phase one (option ``phase_one``, default True)
     (25 mirrors, 19 higher local minima up to 25 % above, f < 0.6), the Gauss-Newton Hessian
     at 4 (mirrors); with the known side at 22 and 5; with phase one and the Gauss-Newton
     Hessian at none, with or without the known side. Without a degenerate row at the start
-    there is one solve, as before.
+    there is one solve, as before. Should the full problem fail from phase one's point (seen
+    at the lowest noise level of the ``crlb`` scenario, delay std 1e-7 s: 80 of 100 equality
+    runs ran out of iterations there), it is solved once more in one phase from x0, and that
+    result is kept if it succeeds (``extras["fallback"]`` says so; counts add up).
 
 Bound relaxation
     IPOPT relaxes every inequality by ``bound_relax_factor`` (1e-8) of its bound, so an
@@ -217,16 +220,29 @@ class Ipopt(Solver):
         if options["hessian"] == "gauss-newton" and _ran_off(problem, x0, outcome.x):
             # A stationary point at infinity of the Gauss-Newton model (module docstring,
             # Hessian): the exact Hessian's curvature keeps IPOPT in range; counts add up.
-            exact = _phases(problem, x0, {**options, "hessian": "exact"})
-            for key, value in outcome.extras.items():
-                if key.startswith(("n_call_", "t_wall_", "t_proc_")):
-                    exact.extras[key] = exact.extras.get(key, 0) + value
-            exact.extras["fallback"] = (f"gauss-newton Hessian ran off ({outcome.extras['return_status']}, "
-                                        f"{outcome.iterations} iterations); exact Hessian from x0")
-            exact.iterations += outcome.iterations
-            exact.evaluations = int(exact.extras.get("n_call_nlp_f", 0))
-            outcome = exact
+            outcome = _after(outcome, _phases(problem, x0, {**options, "hessian": "exact"}),
+                             f"gauss-newton Hessian ran off ({outcome.extras['return_status']}, "
+                             f"{outcome.iterations} iterations); exact Hessian from x0")
+        if not outcome.status.success and outcome.extras.get("phases") == 2:
+            # The full problem failed from phase one's point (seen at the lowest noise level of
+            # the crlb scenario: 80 of 100 equality runs ran out of iterations there, while one
+            # phase from x0 converges in ~14): one phase from x0, kept if it succeeds.
+            retry = _after(outcome, _phases(problem, x0, {**options, "phase_one": False}),
+                           f"after phase one: {outcome.extras['return_status']}; one phase from x0")
+            outcome = retry if retry.status.success else _after(retry, outcome, None)
         return outcome
+
+
+def _after(first: Outcome, second: Outcome, fallback: str | None) -> Outcome:
+    """``second`` with the counts of ``first`` (a discarded attempt) added; ``fallback`` says why."""
+    for key, value in first.extras.items():
+        if key.startswith(("n_call_", "t_wall_", "t_proc_")):
+            second.extras[key] = second.extras.get(key, 0) + value
+    if fallback:
+        second.extras["fallback"] = fallback
+    second.iterations += first.iterations
+    second.evaluations = int(second.extras.get("n_call_nlp_f", 0))
+    return second
 
 
 def _ran_off(problem, x0, x) -> bool:
@@ -265,7 +281,8 @@ def _phases(problem, x0, options) -> Outcome:
     x = np.array(solution["x"], dtype=float).ravel() / scale
     return_status = stats.get("return_status", "unknown")
     status = IPOPT_STATUS.get(return_status, Status.SOLVER_ERROR)
-    extras = {"return_status": return_status, "phase_one_iterations": phase_one}
+    extras = {"return_status": return_status, "phase_one_iterations": phase_one,
+              "phases": 2 if relaxed is not None and solution is not first else 1}
     if return_status != "Solve_Succeeded":
         extras["detail"] = f"IPOPT: {return_status}"
     if return_status == "Search_Direction_Becomes_Too_Small" and _acceptable(stats):

@@ -195,3 +195,20 @@ def test_a_run_off_to_infinity_falls_back_to_the_exact_hessian():
     assert "fallback" in res.extras
     other = ctma.solve(problem, "scipy-slsqp")
     assert res.cost == pytest.approx(other.cost, rel=1e-8)
+
+
+def test_a_failed_full_problem_after_phase_one_is_solved_again_in_one_phase():
+    """crlb at the lowest noise level (1e-7 s), equality, run 0: from phase one's point IPOPT ran
+    out of iterations; one phase from x0 converges. The result is that of the second solve,
+    at gauss-newton's cost (within what gauss-newton's feasibility tolerance buys)."""
+    scn = ctma.load_scenario("crlb")
+    case = scn.realize(frequency=scn.frequencies[0], seed=np.random.SeedSequence([scn.sweep["seed"], 0]),
+                       delay_std_s=1e-7)
+    problem = case.modes["equality"]
+    res = ctma.solve(problem, "ipopt")
+    assert res.success, res.message
+    assert "one phase from x0" in res.extras["fallback"]
+    single = ctma.solve(problem, "ipopt", phase_one=False)
+    assert res.iterations > single.iterations          # the failed attempt's iterations are counted
+    np.testing.assert_allclose(res.x, single.x, rtol=1e-12)
+    assert res.cost == pytest.approx(ctma.solve(problem, "gauss-newton").cost, rel=1e-5)
