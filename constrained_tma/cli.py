@@ -1,10 +1,17 @@
-"""The ``ctma`` command: solvers, solve, sweep, figure, compare, reproduce.
+"""The ``ctma`` command: scenarios, solvers, solve, sweep, figure, compare, reproduce (and ``--version``).
 
 Bad input (an unknown scenario, solver or figure, a malformed scenario file, an unreachable
 Dask scheduler, an output that holds another set-up) gives a one-line message on stderr and
 exit status 2, never a traceback (a malformed ``[[constraint]]`` table: one line naming the
-file, the table and the key). An interrupted sweep exits with 130; the rows of its finished
-batches are saved, and rerunning the same command resumes it.
+file, the table and the key). Numbers are checked as they are parsed
+(:mod:`constrained_tma.cli_options`), and ``--option KEY=VALUE`` against the selected solvers'
+options before anything is solved. Default output names made from a scenario's ``name`` or a
+mode label are sanitized to one file-name component (:func:`~.cli_options.safe_file_stem`).
+
+Exit status: 0 done; 1 a worker process died; 2 bad input; 130 Ctrl-C; 143 (128 + SIGTERM)
+terminated; 141 (128 + SIGPIPE, what a shell reports for a writer whose reader left, e.g.
+``ctma compare fig6 | head -1``) when stdout is closed early, quietly. An interrupted or
+terminated sweep keeps the rows of its finished batches, and rerunning the same command resumes it.
 
 Modes are the scenario's constraint labels, any of them: ``solve`` prints each mode's
 constraints, ``compare`` lists them, and ``figure ratio --mode LABEL`` draws the generic
@@ -20,18 +27,17 @@ import math
 import sys
 import time
 import warnings
-from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
-from . import harness
-from .executors import DEFAULT_DASK_TIMEOUT_S, make_executor
+from . import __version__, cli_options, harness
+from .cli_options import (EXIT_USAGE, say, add_executor_arguments, add_option_argument, add_quick_argument,
+                          add_solver_argument, check_frequency, finite_float, frequency, nonnegative_float,
+                          nonnegative_int, run_command, safe_file_stem)
+from .executors import make_executor
 from .cli_text import format_table, frame_text, plain
-from .scenario import Scenario, load_scenario
-from .storage import read_provenance, read_table
+from .scenario import Scenario, builtin_scenarios, load_scenario
+from .storage import read_table
 
-EXIT_USAGE = 2
-EXIT_FAILURE = 1
-EXIT_INTERRUPTED = 130
 DEFAULT_SOLVER = "gauss-newton"
 QUICK_FREQUENCIES, QUICK_RUNS = 9, 5
 
@@ -41,17 +47,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def _say(message: str) -> None:
-    """A one-line note or error on stderr."""
-    print(" ".join(str(message).split()), file=sys.stderr)
-
-
 # -- shared arguments -----------------------------------------------------------------------
 def _solver_names(args) -> list[str] | None:
-    """``--solver a --solver b`` or ``--solver a,b``; None when not given."""
+    """``--solver a --solver b`` or ``--solver a,b`` (split as parsed); None when not given."""
     if not args.solver:
         return None
-    return [name for item in args.solver for name in item.split(",") if name]
+    return [name for names in args.solver for name in names]
 
 
 def _usable_solvers() -> list[str]:
@@ -61,38 +62,50 @@ def _usable_solvers() -> list[str]:
         if reason is None:
             usable.append(name)
         else:
-            _say(f"note: skipping solver {name}: {reason}")
+            say(f"note: skipping solver {name}: {reason}")
     return usable
 
 
 def _scenario(args, name: str | None = None) -> Scenario:
-    scenario = load_scenario(name or args.scenario)
+    name = name or args.scenario
+    if Path(name).is_dir() and name not in builtin_scenarios():
+        raise ValueError(f"{name}: is a directory, not a scenario file (give a .toml file or a built-in name)")
+    scenario = load_scenario(name)
     if getattr(args, "quick", False):
         scenario = harness.coarsen(scenario, QUICK_FREQUENCIES, QUICK_RUNS)
     return scenario
 
 
 def _executor(args):
-    if args.workers is not None and args.workers < 1:
-        raise ValueError(f"--workers must be >= 1, got {args.workers}")
-    if args.dask_timeout <= 0:
-        raise ValueError(f"--dask-timeout must be > 0, got {args.dask_timeout:g}")
     return make_executor(workers=args.workers, dask=args.dask, timeout=args.dask_timeout)
 
 
 def _sweep(args, scenario: Scenario, solvers, executor, out=None):
-    if args.batch_size is not None and args.batch_size < 1:
-        raise ValueError(f"--batch-size must be >= 1, got {args.batch_size}")
-    refused = harness.unsupported(scenario, solvers)
+    options = cli_options.solver_options_of(args, scenario, solvers)
+    refused = harness.unsupported(scenario, solvers, options)
     for solver in solvers:
         modes = [mode for name, mode in refused if name == solver]
         if modes:
-            _say(f"note: {scenario.name}: {solver} skips mode(s) {', '.join(modes)}: {refused[solver, modes[0]]}")
-    return harness.sweep(scenario, solvers, out=out, executor=executor, batch=args.batch_size,
+            say(f"note: {scenario.name}: {solver} skips mode(s) {', '.join(modes)}: {refused[solver, modes[0]]}")
+    return harness.sweep(scenario, solvers, out=out, executor=executor, batch=args.batch_size, options=options,
                          progress=False if args.quiet else None)
 
 
+def _default_out(scenario: Scenario, folder: Path | None = None, suffix: str = ".parquet") -> Path:
+    """``folder/NAME.parquet`` with the scenario's name made safe (a note when it changed)."""
+    stem = safe_file_stem(scenario.name)
+    if stem != scenario.name:
+        say(f"note: scenario name {scenario.name!r} is written as {stem!r}")
+    return (folder or Path()) / f"{stem}{suffix}"
+
+
 # -- commands -------------------------------------------------------------------------------
+def cmd_scenarios(args) -> int:
+    rows = [[name, load_scenario(name).title] for name in builtin_scenarios()]
+    print(format_table(["scenario", "title"], rows))
+    return 0
+
+
 def cmd_solvers(args) -> int:
     rows = [[name, reason is None, reason or ""] for name, reason in harness.solver_availability().items()]
     print(format_table(["solver", "installed", "note"], rows))
@@ -109,17 +122,14 @@ def cmd_solve(args) -> int:
     if len(solvers) > 1:
         raise ValueError(f"solve takes one --solver, got {', '.join(solvers)} (compare runs several)")
     solver = harness.check_solvers(solvers, {})[0]
+    options = cli_options.solver_options_of(args, scenario, [solver])
     p = scenario.perturbation
     frequency = p["frequency"] if args.frequency is None else args.frequency
     amplitude = p["amplitude"] if args.amplitude is None else args.amplitude
-    if not (math.isfinite(frequency) and frequency >= 0.0):
-        raise ValueError(f"--frequency must be a finite number >= 0, got {frequency!r}")
-    if not math.isfinite(amplitude):
-        raise ValueError(f"--amplitude must be finite, got {amplitude!r}")
-    if args.run < 0:
-        raise ValueError(f"--run must be >= 0, got {args.run}")
+    if args.frequency is not None:
+        check_frequency(frequency, scenario.sampling["samples"])
     point = harness.Realization(frequency, amplitude, args.run, tuple((m, solver) for m in scenario.mode_names))
-    rows = harness.solve_realization(scenario, point, seed=args.seed)
+    rows = harness.solve_realization(scenario, point, options, seed=args.seed)
     if args.json:
         print(json.dumps([{k: plain(v) for k, v in row.items()} for row in rows], indent=1))
         return 0
@@ -143,7 +153,7 @@ def cmd_solve(args) -> int:
 def cmd_sweep(args) -> int:
     scenario = _scenario(args)
     solvers = _solver_names(args) or [DEFAULT_SOLVER]
-    out = Path(args.out or f"{scenario.name}.parquet")
+    out = Path(args.out) if args.out else _default_out(scenario)
     tic = time.perf_counter()
     with _executor(args) as executor:
         table = _sweep(args, scenario, solvers, executor, out)
@@ -166,8 +176,7 @@ def _figure_table(args, scenario_name: str | None, solvers):
     """(table, scenario) a figure draws: ``--from`` TABLE (and the scenario recorded with it), or
     a sweep now of ``--scenario`` (default the figure's built-in ``scenario_name``)."""
     if args.table:
-        table = read_table(args.table)
-        recorded = (read_provenance(args.table) or {}).get("scenario")
+        table, recorded = cli_options.read_sweep_table(args.table)
         return table, Scenario.from_dict(recorded, source=f"{args.table} (provenance)") if recorded else None
     name = args.scenario or scenario_name
     if name is None:
@@ -206,7 +215,8 @@ def cmd_figure(args) -> int:
         figure = figures.draw_panels(args.name, table, scenario=scenario)
     else:
         figure = draw(table, solver=solver, scenario=scenario)
-    out = Path(args.out or f"{args.name if not generic or args.mode is None else 'ratio_' + args.mode}.png")
+    stem = args.name if not generic or args.mode is None else "ratio_" + safe_file_stem(args.mode, "mode label")
+    out = Path(args.out or f"{stem}.png")
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, bbox_inches="tight")
     print(out)
@@ -247,24 +257,24 @@ def cmd_reproduce(args) -> int:
     with _executor(args) as executor:
         for scenario in scenarios:
             start = time.perf_counter()
-            tables[scenario.name] = _sweep(args, scenario, solvers, executor, out_dir / f"{scenario.name}.parquet")
+            tables[scenario.name] = _sweep(args, scenario, solvers, executor, _default_out(scenario, out_dir))
             seconds[scenario.name] = time.perf_counter() - start
     sweeps_s = time.perf_counter() - tic
     import pandas as pd
 
     # The report and figures cover every solver the tables hold (an earlier run into the same
     # folder with another --solver included), not only this run's.
-    held = {name: read_table(out_dir / f"{name}.parquet") for name in tables}
+    held = {name: read_table(out_dir / f"{safe_file_stem(name)}.parquet") for name in tables}
     every = list(dict.fromkeys([*solvers, *(s for t in held.values() for s in pd.unique(t["solver"]))]))
     others = [s for s in every if s not in solvers]
     if others:
-        _say(f"note: {out_dir} also holds rows of {', '.join(others)}: reported beside {', '.join(solvers)}")
+        say(f"note: {out_dir} also holds rows of {', '.join(others)}: reported beside {', '.join(solvers)}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         paths = figures.save_figures(pd.concat(held.values(), ignore_index=True), out_dir, solvers=every,
                                      scenarios={s.name: s for s in scenarios})
     for warning in caught:
-        _say(f"note: {warning.message}")
+        say(f"note: {warning.message}")
     report = write_report(held, out_dir, paths, scenarios={s.name: s for s in scenarios})
     rows = [[name, len(tables[name]), int((~tables[name]["success"]).sum()), seconds[name]] for name in tables]
     print(format_table(["scenario", "rows", "failed", "wall time [s]"], rows))
@@ -277,55 +287,39 @@ def cmd_reproduce(args) -> int:
 
 
 # -- parser ---------------------------------------------------------------------------------
-def _add_executor_arguments(p) -> None:
-    g = p.add_argument_group("execution")
-    g.add_argument("--workers", type=int, default=None,
-                   help="local worker processes (default: the number of cores; 1: in this process)")
-    g.add_argument("--dask", metavar="ADDRESS", default=None,
-                   help="run on a Dask scheduler at ADDRESS, or 'local' to start a LocalCluster of --workers")
-    g.add_argument("--dask-timeout", type=float, default=DEFAULT_DASK_TIMEOUT_S, metavar="SECONDS",
-                   help=f"give up connecting to --dask after this long (default {DEFAULT_DASK_TIMEOUT_S:g})")
-    g.add_argument("--batch-size", type=int, default=None, metavar="B",
-                   help="realizations per batch (one saved part each; default: automatic, at most 16)")
-    g.add_argument("--quiet", action="store_true",
-                   help="no progress bar (it is off anyway when stderr is not a terminal)")
-
-
-def _add_solver_argument(p, what: str) -> None:
-    p.add_argument("--solver", action="append", metavar="NAME", help=what + " (repeat, or comma-separated)")
-
-
-def _add_quick_argument(p) -> None:
-    p.add_argument("--quick", action="store_true",
-                   help=f"coarse grid: at most {QUICK_FREQUENCIES} frequencies and {QUICK_RUNS} Monte Carlo runs")
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ctma", description="Constrained passive contact tracking: solve, sweep, compare, "
                      "and reproduce the paper's figures.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    p = sub.add_parser("scenarios", help="list the built-in scenarios with their titles")
+    p.set_defaults(handler=cmd_scenarios)
 
     p = sub.add_parser("solvers", help="list the registered solvers, installed or not (with the reason)")
     p.set_defaults(handler=cmd_solvers)
 
     p = sub.add_parser("solve", help="solve one realization of a scenario in every mode")
     p.add_argument("scenario", help="built-in scenario name (e.g. fig6) or path to a TOML file")
-    p.add_argument("--solver", action="append", metavar="NAME", help=f"solver (default {DEFAULT_SOLVER})")
-    p.add_argument("--frequency", type=float, help="f_n, cycles per window (default: the scenario's [perturbation])")
-    p.add_argument("--amplitude", type=float, help="d0/L, theta0 (rad) or h/L (default: the scenario's)")
-    p.add_argument("--seed", type=int, help="sweep seed (default: the scenario's); the realization is seeded "
-                   "SeedSequence([seed, run]) as in a sweep")
-    p.add_argument("--run", type=int, default=0, help="Monte Carlo run index (default 0)")
+    add_solver_argument(p, f"solver (default {DEFAULT_SOLVER})")
+    add_option_argument(p)
+    p.add_argument("--frequency", type=frequency, help="f_n, cycles per window, 0 <= f_n <= N/2 "
+                   "(default: the scenario's [perturbation])")
+    p.add_argument("--amplitude", type=finite_float, help="d0/L, theta0 (rad) or h/L (default: the scenario's)")
+    p.add_argument("--seed", type=nonnegative_int, help="sweep seed >= 0 (default: the scenario's); the "
+                   "realization is seeded SeedSequence([seed, run]) as in a sweep")
+    p.add_argument("--run", type=nonnegative_int, default=0, help="Monte Carlo run index (default 0)")
     p.add_argument("--json", action="store_true", help="print the rows (sweep-table columns) as JSON")
     p.set_defaults(handler=cmd_solve)
 
     p = sub.add_parser("sweep", help="run a scenario's sweep into a resumable table")
     p.add_argument("scenario", help="built-in scenario name or path to a TOML file")
-    _add_solver_argument(p, f"solver(s) to run (default {DEFAULT_SOLVER})")
+    add_solver_argument(p, f"solver(s) to run (default {DEFAULT_SOLVER})")
+    add_option_argument(p)
     p.add_argument("--out", metavar="FILE", help="table file, .parquet or .csv (default SCENARIO.parquet); "
                    "rows are saved as they finish in FILE.parts/, and rerunning resumes")
-    _add_quick_argument(p)
-    _add_executor_arguments(p)
+    add_quick_argument(p, QUICK_FREQUENCIES, QUICK_RUNS)
+    add_executor_arguments(p)
     p.set_defaults(handler=cmd_sweep)
 
     p = sub.add_parser("figure", help="draw one of the paper's figures (fig4 ... fig9b), the efficiency plot, "
@@ -338,27 +332,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help="scenario to sweep when there is no --from (default: the figure's built-in; ratio needs one)")
     p.add_argument("--mode", metavar="LABEL",
                    help="ratio figure: the mode to draw, any [[constraint]] label (default: the table's only one)")
-    _add_solver_argument(p, f"solver to show (default {DEFAULT_SOLVER} when sweeping now)")
+    add_solver_argument(p, f"solver to show (default {DEFAULT_SOLVER} when sweeping now)")
     p.add_argument("--out", metavar="FILE", help="image file (default NAME.png; .svg, .pdf also work)")
-    p.add_argument("--delay-std", dest="delay_std", type=float, metavar="SECONDS",
+    p.add_argument("--delay-std", dest="delay_std", type=nonnegative_float, metavar="SECONDS",
                    help="noise level to draw, when the table holds several (figures 4-9 show one)")
-    _add_quick_argument(p)
-    _add_executor_arguments(p)
+    add_quick_argument(p, QUICK_FREQUENCIES, QUICK_RUNS)
+    add_executor_arguments(p)
     p.set_defaults(handler=cmd_figure)
 
     p = sub.add_parser("compare", help="sweep a scenario with several solvers and print the comparison")
     p.add_argument("scenario", help="built-in scenario name or path to a TOML file")
-    _add_solver_argument(p, "solvers to compare (default: every installed one)")
+    add_solver_argument(p, "solvers to compare (default: every installed one)")
+    add_option_argument(p)
     p.add_argument("--out", metavar="FILE", help="also keep the table in FILE (.parquet or .csv; resumable)")
-    _add_quick_argument(p)
-    _add_executor_arguments(p)
+    add_quick_argument(p, QUICK_FREQUENCIES, QUICK_RUNS)
+    add_executor_arguments(p)
     p.set_defaults(handler=cmd_compare)
 
     p = sub.add_parser("reproduce", help="every figure scenario x every installed solver: tables, figures, report.md")
     p.add_argument("--out", metavar="DIR", help="output directory (default results, or results/quick with --quick)")
-    _add_solver_argument(p, "solvers (default: every installed one)")
-    _add_quick_argument(p)
-    _add_executor_arguments(p)
+    add_solver_argument(p, "solvers (default: every installed one)")
+    add_option_argument(p)
+    add_quick_argument(p, QUICK_FREQUENCIES, QUICK_RUNS)
+    add_executor_arguments(p)
     p.set_defaults(handler=cmd_reproduce)
     return parser
 
@@ -368,22 +364,12 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help (0) or a usage error (2), already printed
+    except SystemExit as exc:  # --help, --version (0) or a usage error (2), already printed
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
-    try:
-        return args.handler(args)
-    except KeyboardInterrupt:
-        _say("ctma: interrupted; the rows of finished batches are saved: rerun the same command to resume")
-        return EXIT_INTERRUPTED
-    except BrokenProcessPool as exc:
-        _say(f"ctma: error: a worker process died ({exc}); finished batches are saved: rerun to resume")
-        return EXIT_FAILURE
-    except (ValueError, ImportError, OSError) as exc:  # ScenarioError, StoreError, ExecutorError, missing files
-        _say(f"ctma: error: {exc}")
-        return EXIT_USAGE
+    return run_command(args.handler, args)
 
 
 if __name__ == "__main__":

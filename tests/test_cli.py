@@ -212,8 +212,8 @@ def test_malformed_constraint_is_one_line_naming_file_table_and_key(tmp_path, ca
     (["sweep", "fig6", "--solver", "nope", "--quiet"], "unknown solver 'nope'"),
     (["solve", "fig6", "--solver", "nope"], "unknown solver 'nope'"),
     (["figure", "fig42"], "unknown figure 'fig42'"),
-    (["sweep", "fig6", "--workers", "0"], "--workers must be >= 1"),
-    (["solve", "fig6", "--frequency", "-1"], "--frequency must be"),
+    (["sweep", "fig6", "--workers", "0"], "argument --workers: must be an integer >= 1, got '0'"),
+    (["solve", "fig6", "--frequency", "-1"], "argument --frequency: must be >= 0, got '-1'"),
     (["sweep", "fig6", "--out", "table.txt", "--workers", "1"], ".parquet or .csv"),
     (["solve"], "the following arguments are required: scenario"),
 ])
