@@ -85,7 +85,7 @@ MALFORMED = {  # id -> (argv, text the one line must contain); {dir}, {csv}, {ju
     "option-wrong-type": (["solve", "fig6", "--option", "curvature=1"], "solver 'gauss-newton' expects bool"),
     "option-fraction-for-int": (["solve", "fig6", "--option", "max_iterations=1.5"], "expects int (default 50)"),
     "option-iterations-zero": (["solve", "fig6", "--option", "max_iterations=0"],
-                               "--option for gauss-newton: max_iterations must be a positive integer"),
+                               "--option for gauss-newton: solver 'gauss-newton': max_iterations must be a positive integer, got 0"),
     "scenario-directory": (["solve", "{dir}"], "is a directory, not a scenario file"),
     "table-csv-of-other-columns": (["figure", "fig6a", "--from", "{csv}"], "not a sweep table"),
     "table-text-named-parquet": (["figure", "fig6a", "--from", "{junk}"], "not a sweep table"),
