@@ -96,6 +96,14 @@ class Track:
         self.speed = float(speed)
         self.heading_deg = float(heading_deg)
         self.legs = tuple(legs)
+        if not (math.isfinite(self.speed) and self.speed >= 0.0):
+            raise ValueError(f"observer speed must be a finite number >= 0 (L/s), got {speed!r}")
+        if not math.isfinite(self.heading_deg):
+            raise ValueError(f"observer heading must be finite (deg), got {heading_deg!r}")
+        for j, leg in enumerate(self.legs):
+            if not (math.isfinite(leg.start_s) and math.isfinite(leg.heading_deg)):
+                raise ValueError(f"leg {j}: start_s and heading_deg must be finite, got {leg.start_s!r}, "
+                                 f"{leg.heading_deg!r}")
         # Segments: start time (first: -inf), anchor time a, heading at a, signed rate (deg/s).
         starts, anchors, headings, rates = [-math.inf], [self.legs[0].start_s if self.legs else 0.0], [
             self.heading_deg], [0.0]
@@ -104,8 +112,8 @@ class Track:
             change = leg.change_from(heading)
             if leg.start_s < end:
                 raise ValueError(f"leg {j} starts at {leg.start_s!r} s, before the previous turn ends at {end!r} s")
-            if not leg.turn_rate_deg_s > 0.0:
-                raise ValueError(f"leg {j}: turn_rate_deg_s must be > 0, got {leg.turn_rate_deg_s!r}")
+            if not (leg.turn_rate_deg_s > 0.0 and math.isfinite(leg.turn_rate_deg_s)):
+                raise ValueError(f"leg {j}: turn_rate_deg_s must be finite and > 0, got {leg.turn_rate_deg_s!r}")
             end = leg.start_s + abs(change) / leg.turn_rate_deg_s
             starts += [leg.start_s, end]
             anchors += [leg.start_s, end]

@@ -64,8 +64,9 @@ from .geometry import array_frame, array_sensors, sample_times, unit
 from .measurement import measured_delays
 from .observer import Leg, Track
 from .problem import Problem
+from .scenario_geometry import geometry_checks
 from .scenario_schema import (PRESUMPTIONS, SCHEMA, UNCONSTRAINED, ScenarioError, estimator_section,
-                              maneuver_checks, section, where)
+                              maneuver_checks, section, size_checks, where)
 
 __all__ = ["Case", "ConstraintSetting", "DEFAULT_WEIGHT_STD_S", "PRESUMPTIONS", "Scenario", "ScenarioError",
            "TOP_LEVEL", "UNCONSTRAINED", "builtin_scenarios", "load_scenario"]
@@ -112,7 +113,8 @@ class Scenario:
     # -- construction ----------------------------------------------------------------------
     @classmethod
     def from_dict(cls, data: dict, source: str = "<dict>") -> "Scenario":
-        """Validate ``data`` (the TOML schema as a dict); errors name ``source`` and the key."""
+        """Validate ``data`` (the TOML schema as a dict), its sizes (:func:`.scenario_schema.size_checks`)
+        and geometry (:mod:`.scenario_geometry`); errors name ``source`` and the key."""
         if not isinstance(data, dict):
             raise ScenarioError(f"{source}: a scenario must be a table, got {type(data).__name__}")
         unknown = sorted(set(data) - TOP_LEVEL)
@@ -140,6 +142,7 @@ class Scenario:
         if sweep["delay_std_s"] is not None and any(v < 0 for v in sweep["delay_std_s"]):
             raise ScenarioError(f"{where(source, 'sweep', 'delay_std_s')} = {data['sweep']['delay_std_s']!r}: "
                                 "noise stds must be >= 0 (s)")
+        size_checks(sections, source)
         estimator = estimator_section(data.get("estimator", {}), source)
         maneuver_checks(sections, estimator, source)
         scenario = cls(name=name, title=data.get("title", ""), constraints=constraints, source=source,
@@ -150,6 +153,7 @@ class Scenario:
         if clash:
             raise ScenarioError(f"{source}: [constraint] label = {clash[0]!r}: the name of a mode of another "
                                 "presumed array ([estimator] array)")
+        geometry_checks(scenario)
         return scenario
 
     def to_dict(self) -> dict:
@@ -371,13 +375,22 @@ def builtin_scenarios() -> list[str]:
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a built-in scenario by name (``"fig6"``) or a TOML file by path."""
+    """Load a built-in scenario by name (``"fig6"``) or a TOML file by path (UTF-8 TOML; a
+    directory, a missing or unreadable file, or bytes that are not UTF-8: a ScenarioError)."""
     text_path = str(name_or_path)
     path = Path(text_path)
     if path.suffix == ".toml" or path.exists():
+        if path.is_dir():
+            raise ScenarioError(f"{text_path}: is a directory, not a scenario file")
         if not path.is_file():
             raise ScenarioError(f"{text_path}: no such scenario file")
-        source, text = str(path), path.read_text()
+        source = str(path)
+        try:
+            text = path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{source}: not UTF-8 text (byte {exc.start}): a scenario is a TOML file") from None
+        except OSError as exc:
+            raise ScenarioError(f"{source}: cannot be read: {exc.strerror or exc}") from None
     else:
         entry = resources.files("constrained_tma.scenarios") / f"{text_path}.toml"
         if not entry.is_file():

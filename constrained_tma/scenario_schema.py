@@ -15,6 +15,17 @@ Maneuvers and presumed arrays (DESIGN section 3.1)
     fixed phase) is the shape of the ``"perturbed"`` presumption. ``[sweep] turn_deg`` is the
     signed heading change of the first leg (deg, > 0 to starboard): a sweep axis (see
     :mod:`constrained_tma.scenario`). :func:`maneuver_checks` holds the checks across sections.
+
+Size limits (checked before anything of that size is built)
+    A sweep has ``tasks = frequencies x amplitudes x noise levels x turns x runs``; at most
+    :data:`MAX_TASKS` (1e6) unless ``[sweep] max_tasks`` raises the limit, and no grid axis
+    ``{start, stop, num}`` has more points than that limit. ``[sampling] samples`` is at most
+    :data:`MAX_SAMPLES` (1e5) unless ``[sampling] max_samples`` raises it. The limits keep a typo
+    (``runs = 1000000000``) from running for minutes into a ``MemoryError``; raising them is the
+    explicit statement that the size is meant. :func:`size_checks` holds them.
+
+Degenerate geometry (:mod:`constrained_tma.scenario_geometry`)
+    The contact's track is checked against the observer and the array at every sample.
 """
 
 from __future__ import annotations
@@ -26,8 +37,9 @@ import numpy as np
 
 from . import perturbation as pert
 
-__all__ = ["LEG_KEYS", "PRESUMPTIONS", "REQUIRED", "SCHEMA", "ScenarioError", "UNCONSTRAINED", "coerce",
-           "estimator_section", "grid", "legs", "maneuver_checks", "section", "where"]
+__all__ = ["LEG_KEYS", "MAX_SAMPLES", "MAX_TASKS", "PRESUMPTIONS", "REQUIRED", "SCHEMA", "ScenarioError",
+           "UNCONSTRAINED", "coerce", "estimator_section", "grid", "legs", "maneuver_checks", "section",
+           "size_checks", "where"]
 
 UNCONSTRAINED = "unconstrained"
 # The estimator's presumed arrays (DESIGN 3.1): the paper's collinear array along the current
@@ -35,6 +47,9 @@ UNCONSTRAINED = "unconstrained"
 # of [estimator.perturbation].
 PRESUMPTIONS = ("straight", "tow-path", "true", "perturbed")
 LEG_KEYS = ("start_s", "heading_deg", "turn_rate_deg_s", "turn")
+# Default size limits (module docstring); [sweep] max_tasks and [sampling] max_samples raise them.
+MAX_TASKS = 1_000_000
+MAX_SAMPLES = 100_000
 
 
 class ScenarioError(ValueError):
@@ -72,6 +87,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, Any]]] = {
     "sampling": {
         "samples": ("int", 100, (lambda v: v >= 3, "must be >= 3 (eq. 4.2 needs more than 4 delays)")),
         "interval_s": ("float", 6.0, (_pos, "must be > 0")),
+        "max_samples": ("int", None, (lambda v: v >= 3, "must be >= 3")),  # default MAX_SAMPLES
     },
     "noise": {
         "delay_std_s": ("float", 0.0, (_nonneg, "must be >= 0")),
@@ -92,6 +108,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, Any]]] = {
         "turn_deg": ("grid", None, None),  # first leg's heading change (deg); default: the leg's own
         "runs": ("int", 1, (lambda v: v >= 1, "must be >= 1")),
         "seed": ("int", 0, (_nonneg, "must be >= 0")),
+        "max_tasks": ("int", None, (lambda v: v >= 1, "must be >= 1")),  # default MAX_TASKS
     },
 }
 
@@ -105,9 +122,9 @@ def is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def coerce(kind: str, value, at: str):
+def coerce(kind: str, value, at: str, limit: int = MAX_TASKS):
     """``value`` as ``kind`` ("float", "int", "bool", "str", "float|trace", "grid"), or a
-    :class:`ScenarioError` naming ``at``."""
+    :class:`ScenarioError` naming ``at``; ``limit``: the most points of a grid."""
     if kind == "float" and is_number(value):
         if not math.isfinite(value):
             raise ScenarioError(f"{at} = {value!r}: must be finite")
@@ -123,7 +140,7 @@ def coerce(kind: str, value, at: str):
             return value
         return coerce("float", value, at)
     if kind == "grid":
-        return grid(value, at)
+        return grid(value, at, limit)
     if kind == "legs":
         return legs(value, at)
     expected = {"float": "a number", "int": "an integer", "bool": "true or false", "str": "a string",
@@ -131,8 +148,9 @@ def coerce(kind: str, value, at: str):
     raise ScenarioError(f"{at} = {value!r}: expected {expected}, got {type(value).__name__}")
 
 
-def grid(value, at: str) -> tuple[float, ...]:
-    """A sweep axis: a number, a list of numbers, or ``{start, stop, num, spacing}``."""
+def grid(value, at: str, limit: int = MAX_TASKS) -> tuple[float, ...]:
+    """A sweep axis: a number, a list of numbers, or ``{start, stop, num, spacing}`` with
+    ``1 <= num <= limit`` (checked before the grid is built)."""
     if isinstance(value, dict):
         unknown = set(value) - {"start", "stop", "num", "spacing"}
         if unknown:
@@ -147,6 +165,9 @@ def grid(value, at: str) -> tuple[float, ...]:
         spacing = coerce("str", value.get("spacing", "linear"), f"{at}.spacing")
         if num < 1:
             raise ScenarioError(f"{at}.num = {num!r}: must be >= 1")
+        if num > limit:
+            raise ScenarioError(f"{at}.num = {num!r}: more grid points than the task limit {limit:g} "
+                                "(raise it with [sweep] max_tasks)")
         if spacing == "log":
             if start <= 0 or stop <= 0:
                 raise ScenarioError(f"{at}: log spacing needs start and stop > 0, got {start!r}, {stop!r}")
@@ -170,6 +191,8 @@ def section(raw, name: str, source: str, table: str | None = None) -> dict[str, 
     if unknown:
         raise ScenarioError(f"{where(source, table, unknown[0])}: unknown key; valid keys: "
                             f"{', '.join(SCHEMA[name])}")
+    limit = raw.get("max_tasks") if name == "sweep" else None
+    limit = limit if isinstance(limit, int) and not isinstance(limit, bool) and limit >= 1 else MAX_TASKS
     out = {}
     for key, (kind, default, check) in SCHEMA[name].items():
         at = where(source, table, key)
@@ -178,7 +201,7 @@ def section(raw, name: str, source: str, table: str | None = None) -> dict[str, 
                 raise ScenarioError(f"{at}: missing")
             out[key] = default
             continue
-        value = coerce(kind, raw[key], at)
+        value = coerce(kind, raw[key], at, limit)
         if check is not None:
             ok, reason = check
             if not ok(value):
@@ -297,3 +320,20 @@ def maneuver_checks(sections: dict, estimator: dict, source: str) -> None:
                                     f"{end:g} s{also}; legs go in time order, one turn at a time")
             end = leg.start_s + leg.duration_s(heading)
             heading += leg.change_from(heading)
+
+
+def size_checks(sections: dict, source: str) -> None:
+    """The size limits (module docstring): samples, then the number of tasks of the sweep."""
+    sampling, sweep = sections["sampling"], sections["sweep"]
+    most = sampling["max_samples"] or MAX_SAMPLES
+    if sampling["samples"] > most:
+        raise ScenarioError(f"{where(source, 'sampling', 'samples')} = {sampling['samples']!r}: more than the limit "
+                            f"of {most:g} samples (raise it with [sampling] max_samples)")
+    axes = {"frequencies": sweep["frequency"], "amplitudes": sweep["amplitude"],
+            "noise levels": sweep["delay_std_s"] or (None,), "turns": sweep["turn_deg"] or (None,)}
+    tasks = math.prod(len(v) for v in axes.values()) * sweep["runs"]
+    most = sweep["max_tasks"] or MAX_TASKS
+    if tasks > most:
+        sizes = " x ".join(f"{len(v)} {k}" for k, v in axes.items()) + f" x {sweep['runs']} runs"
+        raise ScenarioError(f"{where(source, 'sweep', 'runs')} = {sweep['runs']!r}: the sweep has {tasks:g} tasks "
+                            f"({sizes}), more than the limit of {most:g} (raise it with [sweep] max_tasks)")

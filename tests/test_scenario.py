@@ -418,3 +418,82 @@ def test_estimator_defaults_and_round_trip():
     d["constraint"].append({"label": "equality, perturbed", "speed": [1.0, 1.0]})
     with pytest.raises(ctma.ScenarioError, match="the name of a mode of another presumed array"):
         ctma.Scenario.from_dict(d)
+
+
+# -- degenerate geometry, sizes, loader messages (issue 10) ---------------------------------------
+def _still(**contact):
+    """A motionless observer heading north (middle sensor at (0, -2) L) and a given contact."""
+    return {"observer": {"speed": 0.0, "heading_deg": 0.0}, "contact": {"speed": 0.0, **contact}}
+
+
+def test_a_contact_on_the_array_is_refused_at_load_time():
+    d = ctma.load_scenario("fig6").to_dict()
+    d["contact"]["range"] = 1e-9
+    with pytest.raises(ctma.ScenarioError) as info:
+        ctma.Scenario.from_dict(d, source="near.toml")
+    text = str(info.value)
+    assert text.startswith("near.toml: [contact] range = 1e-09: the contact track"), text
+    assert "within 1e-09 L of the sensor 2 at t = 0 s (sample 0)" in text, text
+
+
+def test_clearance_is_two_spacings_from_every_sensor_at_the_first_sample_that_breaks_it():
+    # Broadside to a still array at 2.5 L from the middle sensor: nearest point 2.5 L away.
+    ctma.Scenario.from_dict(_still(range=2.5, bearing_deg=90.0))
+    with pytest.raises(ctma.ScenarioError, match=r"\[contact\] range = 1.99: .* within 1.99 L of the sensor 2"):
+        ctma.Scenario.from_dict(_still(range=1.99, bearing_deg=90.0))
+    # A still contact at (0, 3) L on the path of an observer going north at 0.01 L/s: the tow
+    # point (0, 0.01 t) is first closer than 2 L after t = 100 s, at the sample t = 102 s, 1.98 L.
+    d = {"observer": {"speed": 0.01, "heading_deg": 0.0}, "contact": {"speed": 0.0, "range": 5.0,
+                                                                          "bearing_deg": 0.0}}
+    with pytest.raises(ctma.ScenarioError, match=r"within 1.98 L of the tow point at t = 102 s \(sample 17\)"):
+        ctma.Scenario.from_dict(d)
+
+
+def test_a_fix_that_cannot_be_formed_is_refused():
+    # End-fire for the whole window (ahead of the array, moving with it): tau_1 = tau_2 = L / c.
+    d = ctma.load_scenario("fig6").to_dict()
+    d["contact"]["bearing_deg"] = 45.0
+    with pytest.raises(ctma.ScenarioError, match=r"\[contact\] range = 80.0: the wavefront-curvature fix .* "
+                                                 r"tau_2 - tau_1 <= 0"):
+        ctma.Scenario.from_dict(d)
+    d = ctma.load_scenario("fig6").to_dict()
+    d["contact"]["range"] = 1e9  # the curvature L^2 cos^2(beta) / (2 R c) is lost to rounding
+    with pytest.raises(ctma.ScenarioError, match=r"\[contact\] range = 1000000000.0: the wavefront-curvature"):
+        ctma.Scenario.from_dict(d)
+
+
+def test_sizes_are_checked_before_anything_is_built():
+    d = ctma.load_scenario("fig6").to_dict()
+    d["sweep"]["runs"] = 1_000_000_000
+    with pytest.raises(ctma.ScenarioError, match=r"\[sweep\] runs = 1000000000: the sweep has 6.1e\+10 tasks "
+                                                 r"\(61 frequencies x 1 amplitudes x 1 noise levels x 1 turns x 1000000000 runs\), more than the "
+                                                 r"limit of 1e\+06 \(raise it with \[sweep\] max_tasks\)"):
+        ctma.Scenario.from_dict(d)
+    d["sweep"]["max_tasks"] = 10**11  # the explicit override
+    assert ctma.Scenario.from_dict(d).sweep["runs"] == 1_000_000_000
+    d = ctma.load_scenario("fig6").to_dict()
+    d["sweep"]["frequency"] = {"start": 0.1, "stop": 10.0, "num": 200_000_000}
+    with pytest.raises(ctma.ScenarioError, match=r"\[sweep\] frequency.num = 200000000: more grid points"):
+        ctma.Scenario.from_dict(d)
+    d = ctma.load_scenario("fig6").to_dict()
+    d["sampling"]["samples"] = 10**9
+    with pytest.raises(ctma.ScenarioError, match=r"\[sampling\] samples = 1000000000: more than the limit of "
+                                                 r"100000 samples \(raise it with \[sampling\] max_samples\)"):
+        ctma.Scenario.from_dict(d)
+    d["sampling"] |= {"samples": 100_001, "max_samples": 100_001}
+    s = ctma.Scenario.from_dict(d)
+    assert s.sampling["samples"] == 100_001 and ctma.Scenario.from_dict(s.to_dict()) == s
+
+
+def test_a_non_utf8_file_and_a_directory_are_named(tmp_path):
+    f = tmp_path / "latin.toml"
+    f.write_bytes("title = 'caf\u00e9'\n".encode("latin-1"))
+    with pytest.raises(ctma.ScenarioError, match="not UTF-8") as info:
+        ctma.load_scenario(f)
+    assert str(info.value).startswith(f"{f}: ")
+    for folder in (tmp_path / "plain", tmp_path / "looks.toml"):
+        folder.mkdir()
+        with pytest.raises(ctma.ScenarioError, match=f"^{folder}: is a directory, not a scenario file$"):
+            ctma.load_scenario(folder)
+    with pytest.raises(ctma.ScenarioError, match="no such scenario file"):
+        ctma.load_scenario(tmp_path / "absent.toml")
