@@ -18,10 +18,10 @@ What is stacked
 
 What is solved one at a time (``ctma.solve``)
     Every problem of another solver; a Problem with a user-written functional (it has no
-    stacked form); and the rare problem the vectorized iteration hands back (an exception path
-    of the scalar solver, e.g. a non-finite triangular factor: see
-    :mod:`solvers.gauss_newton_batch`). Should the vectorized iteration itself raise, its stack
-    is solved one at a time, with a ``RuntimeWarning``.
+    stacked form); and a problem for which the vectorized iteration returns ``None`` (none
+    does today: the scalar loop's numerical failures are statuses, which the stacked loop
+    reproduces; see :mod:`solvers.gauss_newton_batch`). Should the vectorized iteration itself
+    raise, its stack is solved one at a time, with a ``RuntimeWarning``.
 
 ``solve_time``
     For a stacked problem: the wall time of its stack's iteration (residuals, QR, line search,

@@ -1,10 +1,13 @@
 """The paper's iterated least squares (section IV): Gauss-Newton with Householder QR.
 
 Unconstrained (eqs. 4.5-4.7): at each iterate the weighted Jacobian J and residual f are
-factored by Householder QR (LAPACK ``geqrf`` through ``numpy.linalg.qr``), ``J = Q U``; the
-search direction solves ``U g = -Q^T f`` by back substitution (``solve_triangular``: no
-inverse, no normal equations); the step size z starts at 1 and is halved until the
-performance index decreases.
+factored by Householder QR, ``J = Q U``; the search direction solves ``U g = -Q^T f`` by back
+substitution (LAPACK ``trtrs``: no inverse, no normal equations); the step size z starts at 1
+and is halved until the performance index decreases. Q is never formed: LAPACK ``geqrf``
+factors the augmented matrix ``[J | f]``, whose R is ``[[U, Q^T f], [0, r]]`` (the reflectors
+that triangularize J, applied to f as a fifth column), so U is ``R[:4, :4]``, the projected
+right-hand side ``Q^T f`` is ``R[:4, 4]`` and its squared norm is the decrease the linear model
+predicts for the full step (:mod:`solvers.gauss_newton_linalg`).
 
 General bounds (eq. 4.8, eqs. 4.9-4.15 and A.6-A.8 written for any functional q)
     Every constraint ``lo <= q(x) <= hi`` of ``problem.bounds`` that is violated at an
@@ -83,7 +86,9 @@ Stopping
     halvings is not taken for convergence (it is a crawl, not a stationary point). Otherwise
     ``MAX_ITERATIONS`` after ``max_iterations`` (50, as in the paper), ``INFEASIBLE`` when a
     lambda has reached its cap with its bound still violated, ``STALLED`` when halving
-    fails away from a stationary point.
+    fails away from a stationary point, ``NUMERICAL_ERROR`` for non-finite residuals,
+    Jacobian or constraint rows, an exactly zero diagonal entry of U, or a non-finite step
+    (checked here, so that no numerical failure raises).
 
 ``iterations`` counts accepted Gauss-Newton steps; ``evaluations`` counts residual
 evaluations (each trial point of the halving, plus the start). ``extras``: ``lambda`` (the
@@ -94,13 +99,15 @@ largest multiplier weight), ``lambdas`` (per label), ``lambda_initial`` (per lab
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from scipy.linalg import solve_triangular
 
 from constrained_tma.result import Status
 from constrained_tma.tolerances import ON_BOUND_RTOL
 
 from .base import Outcome, Solver
+from .gauss_newton_linalg import back_substitution, eigh, householder_r, lstsq, qr_q
 
 SLACKS = ("single-root", "paper")
 # A Gauss-Newton step this small relative to the state that still cannot decrease PI_c is at
@@ -199,7 +206,7 @@ class _Iteration:
             if not violated:
                 continue
             grad = np.asarray(bound.q.gradient(x), dtype=float)
-            if not np.all(np.isfinite(grad)):
+            if not np.isfinite(grad).all():
                 continue  # singular point: left out at this iterate
             if self.lam[i] == 0.0:
                 data_cost = float(f @ f) if data_cost is None else data_cost
@@ -214,6 +221,8 @@ class _Iteration:
     def penalty(self, x) -> float:
         """``sum_i lambda_i min(b_i, 0)^2`` (paper) or ``sum_i lambda_i b_i^2`` (single root)."""
         total = 0.0
+        if not self.lam.any():   # no constraint violated yet (or none at all)
+            return total
         for i in np.flatnonzero(self.lam):
             bound = self.bounds[i]
             b, _ = self.slack(bound.value(x), bound.lower, bound.upper)
@@ -222,7 +231,7 @@ class _Iteration:
 
     def curvature(self, x, f, jac, index, grads) -> np.ndarray | None:
         """Rows ``C`` with ``C^T C`` the PSD part of ``(1/2) sum_i mu_i Hess q_i`` (module docstring)."""
-        mu = -np.linalg.lstsq(grads.T, 2.0 * (jac.T @ f), rcond=None)[0]
+        mu = -lstsq(grads.T, 2.0 * (jac.T @ f))
         total = np.zeros((4, 4))
         for i, mu_i in zip(index, mu):
             bound = self.bounds[i]
@@ -231,18 +240,18 @@ class _Iteration:
                 continue  # the data do not pull against the violated side
             hessian = getattr(bound.q, "hessian", None)
             h = None if hessian is None else np.asarray(hessian(x), dtype=float)
-            if h is None or not np.all(np.isfinite(h)):
+            if h is None or not np.isfinite(h).all():
                 continue
             total += 0.5 * mu_i * h
-        if not np.any(total):
+        if not total.any():
             return None
         # Only the part in the tangent space of the rows present matters (their own rows fix the
         # step across them); for an angle the tangent part is zero, since its level sets are
         # rays, while its full Hessian is indefinite.
-        basis = np.linalg.qr(grads.T)[0]
+        basis = qr_q(grads.T)
         tangent = np.eye(4) - basis @ basis.T
         reduced = tangent @ total @ tangent
-        weights, vectors = np.linalg.eigh(0.5 * (reduced + reduced.T))
+        weights, vectors = eigh(0.5 * (reduced + reduced.T))
         keep = weights > 1e-12 * max(float(np.max(np.abs(weights))), 1e-300)
         if not np.any(keep) or float(np.max(weights)) <= 0.0:
             return None
@@ -251,12 +260,12 @@ class _Iteration:
     def correct(self, x, trial, index, grads):
         """Second-order correction: move the trial point onto the rows' linearized values."""
         targets = np.array([self.bounds[i].value(x) for i in index]) + grads @ (trial - x)
-        values = np.array([self.bounds[i].value(trial) for i in index])
+        now = np.array([self.bounds[i].value(trial) for i in index])
         at_trial = np.array([self.bounds[i].q.gradient(trial) for i in index], dtype=float)
-        if not np.all(np.isfinite(at_trial)) or not np.all(np.isfinite(values)):
+        if not (np.isfinite(at_trial).all() and np.isfinite(now).all()):
             return trial
         try:
-            shift = at_trial.T @ np.linalg.solve(at_trial @ at_trial.T, targets - values)
+            shift = at_trial.T @ np.linalg.solve(at_trial @ at_trial.T, targets - now)
         except np.linalg.LinAlgError:
             return trial
         self.corrections += 1
@@ -277,29 +286,38 @@ class _Iteration:
         feasible = self.feasible(x)
 
         while iterations < options["max_iterations"]:
-            if not (np.all(np.isfinite(f)) and np.all(np.isfinite(jac))):
+            data_cost = float(f @ f)
+            # A finite f @ f and a finite sum of J imply finite entries (NaN and inf propagate);
+            # only when one is not (or overflows) are the entries looked at.
+            if not (math.isfinite(data_cost) and math.isfinite(jac.sum())) \
+                    and not (np.isfinite(f).all() and np.isfinite(jac).all()):
                 status, detail = Status.NUMERICAL_ERROR, "non-finite residuals or Jacobian"
                 break
             index, slacks, rows, grads = self.slack_rows(x, f) if self.bounds else ([], None, None, None)
-            system, rhs = jac, f
+            extra = None
+            if index and options["curvature"]:
+                extra = self.curvature(x, f, jac, index, grads)
+                self.curvature_rows += int(extra is not None)
+            # [system | rhs], rows ordered by weight: slack rows, data rows, curvature rows
+            k, data = len(index), jac.shape[0]
+            aug = np.empty((k + data + (0 if extra is None else extra.shape[0]), 5))
+            aug[k:k + data, :4], aug[k:k + data, 4] = jac, f
             if index:
-                system = np.vstack([rows, jac])
-                rhs = np.concatenate([np.sqrt(self.lam[index]) * slacks, f])
-                if options["curvature"]:
-                    extra = self.curvature(x, f, jac, index, grads)
-                    if extra is not None:
-                        self.curvature_rows += 1
-                        system = np.vstack([system, extra])
-                        rhs = np.concatenate([rhs, np.zeros(extra.shape[0])])
-            merit = float(f @ f) + self.penalty(x)
+                aug[:k, :4], aug[:k, 4] = rows, np.sqrt(self.lam[index]) * slacks
+                if extra is not None:
+                    aug[k + data:, :4], aug[k + data:, 4] = extra, 0.0
+                if not (np.isfinite(aug[:k]).all() and np.isfinite(aug[k + data:]).all()):  # f, J: checked above
+                    status, detail = Status.NUMERICAL_ERROR, "non-finite constraint rows"
+                    break
+            merit = data_cost + self.penalty(x)
 
-            q, upper = np.linalg.qr(system)
-            if not np.all(np.diag(upper)):
+            factor = householder_r(aug)
+            if not factor.diagonal()[:4].all():
                 status, detail = Status.NUMERICAL_ERROR, "rank-deficient Jacobian"
                 break
-            projected = q.T @ rhs
-            step = solve_triangular(upper, -projected)
-            if not np.all(np.isfinite(step)):
+            projected = factor[:4, 4].copy()    # Q^T rhs
+            step, info = back_substitution(factor[:4, :4], -projected)
+            if info != 0 or not np.isfinite(step).all():
                 status, detail = Status.NUMERICAL_ERROR, "non-finite step"
                 break
 
@@ -323,7 +341,7 @@ class _Iteration:
             if not accepted:
                 # No trial point decreases PI_c: converged if the model says so, or if the step
                 # is at round-off (sqrt(eps) relative: a zero-residual problem at its floor).
-                if stationary or (feasible and np.linalg.norm(step) <= ROUND_OFF_STEP * (1.0 + np.linalg.norm(x))):
+                if stationary or (feasible and _norm(step) <= ROUND_OFF_STEP * (1.0 + _norm(x))):
                     status = Status.SUCCESS
                 else:
                     status, detail = Status.STALLED, f"no decrease after {options['max_halvings']} halvings"
@@ -331,7 +349,7 @@ class _Iteration:
 
             iterations += 1
             change = (merit - merit_trial) / merit if merit > 0 else 0.0
-            step_norm = float(np.linalg.norm(trial - x))
+            step_norm = _norm(trial - x)
             x, f, jac = trial, f_trial, jac_trial
             feasible = self.feasible(x)
             if not feasible:
@@ -340,7 +358,7 @@ class _Iteration:
                     break
                 continue
             if stationary or (change <= options["rtol"] and z == 1.0) or merit_trial == 0.0 \
-                    or step_norm <= options["xtol"] * (1.0 + np.linalg.norm(x)):
+                    or step_norm <= options["xtol"] * (1.0 + _norm(x)):
                 status = Status.SUCCESS
                 break
 
@@ -370,6 +388,11 @@ class _Iteration:
         if detail:
             extras["detail"] = detail
         return extras
+
+
+def _norm(v) -> float:
+    """``np.linalg.norm(v)`` of a vector (``sqrt(v . v)``, the same number) without its wrapper."""
+    return math.sqrt(v @ v)
 
 
 def _on_bound(bound, x) -> bool:

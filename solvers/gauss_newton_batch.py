@@ -15,9 +15,11 @@ What is vectorized (:mod:`solvers.stacked`)
     - the built-in functionals ``u = M x - c`` (norm, angle, linear) with stacked M, c and
       centre: values, gradients, Hessians, slacks (eq. 4.9 / A.8 or single root), penalty;
     - the lambda start and growth, feasibility, termination and status, as masks;
-    - Householder QR: ``numpy.linalg.qr`` on a (B, m, 4) stack (``geqrf`` + ``orgqr`` matrix by
-      matrix, what the scalar call runs), ``Q^T rhs`` and the small products by ``numpy.matmul``
-      on stacks (the scalar ``@``'s BLAS call per matrix), the multipliers (the gufunc behind
+    - Householder QR of the augmented ``[system | rhs]`` without forming Q
+      (``gauss_newton_linalg.householder_r``: numpy's ``geqrf`` gufunc on a (B, m, 5) stack, matrix by
+      matrix, the scalar call's routine on the scalar call's matrix), U and ``Q^T rhs`` read off
+      R as the scalar loop reads them; the small products by ``numpy.matmul`` on stacks (the
+      scalar ``@``'s BLAS call per matrix), the multipliers (the gufunc behind
       ``numpy.linalg.lstsq``), the curvature rows' tangent basis and ``eigh``, and the
       second-order correction's Gram ``solve``.
 
@@ -35,28 +37,24 @@ Masks
     per pattern, so the batch does not pad.
 
 Done one problem at a time, inside the vectorized iteration
-    The triangular solve: ``scipy.linalg.solve_triangular`` calls LAPACK ``trtrs`` on the
-    transposed factor, whose OpenBLAS kernel (fused multiply-adds, inverted diagonal) no NumPy
-    expression reproduces bit for bit; here ``trtrs`` is called per problem, as the scalar does
-    (about 1.5 us). And the scalar ``math`` functions of the functionals (``math.hypot``,
-    ``math.atan2``) and Python's ``t ** 2`` (C ``pow``), which differ from NumPy's in the last bit
-    now and then, element by element.
+    The triangular solve: LAPACK ``trtrs`` (``gauss_newton_linalg.back_substitution``, about 1.5 us),
+    whose OpenBLAS kernel (fused multiply-adds, inverted diagonal) no NumPy expression
+    reproduces bit for bit. And the scalar ``math`` functions of the functionals
+    (``math.hypot``, ``math.atan2``) and Python's ``t ** 2`` (C ``pow``), which differ from
+    NumPy's in the last bit now and then, element by element.
 
-Fallback to the scalar solver (:func:`run` returns ``None`` for the problem)
-    Where the scalar solver raises and the front door turns that into ``SOLVER_ERROR``: a
-    non-finite slack or curvature row, a non-finite triangular factor or ``Q^T rhs`` (which
-    ``solve_triangular``'s finite check refuses), or ``trtrs`` reporting an error. These are
-    exception paths, not iterations; the caller (:func:`constrained_tma.batch.solve_batch`)
-    solves such a problem again with ``ctma.solve``, which reproduces them exactly. A Problem
-    with a user-written functional is not stacked at all (:func:`stack_key` is ``None``): its
-    value and gradient are Python callables of one state.
+Failures
+    The scalar loop's numerical failures stop a problem with the same status and detail:
+    non-finite residuals or Jacobian, non-finite constraint (slack or curvature) rows, an exactly
+    zero diagonal entry of U (rank-deficient), a non-finite step (the scalar loop checks these
+    itself instead of letting ``solve_triangular`` raise, so no problem has to be solved again
+    one at a time). A Problem with a user-written functional is not stacked at all
+    (:func:`stack_key` is ``None``): its value and gradient are Python callables of one state.
 """
 
 from __future__ import annotations
 
-
 import numpy as np
-from scipy.linalg import get_lapack_funcs
 
 from constrained_tma.constraints import BoundFunctional
 from constrained_tma.result import Status
@@ -64,9 +62,12 @@ from constrained_tma.tolerances import ON_BOUND_RTOL
 
 from .base import Outcome
 from .gauss_newton import ROUND_OFF_STEP
+from .gauss_newton_linalg import back_substitution, householder_r
 from .stacked import StackedBound, StackedData, curvature_rows, dots, second_order_correction, squares
 
-_TRTRS, = get_lapack_funcs(("trtrs",), (np.zeros((4, 4)), np.zeros(4)))
+_DIAGONAL = np.arange(4)
+# The scalar loop's NUMERICAL_ERROR details, by the failure codes of _BatchIteration.steps.
+FAILURES = ("rank-deficient Jacobian", "non-finite step", "non-finite constraint rows")
 
 
 def stack_key(problem):
@@ -84,8 +85,7 @@ def stack_key(problem):
 
 
 def run(problems, x0, options) -> list[Outcome | None]:
-    """The Outcome of each problem (same key, :func:`stack_key`) from the starts ``x0`` (B, 4);
-    ``None`` where the problem must be solved again by the scalar solver (module docstring)."""
+    """The Outcome of each problem (same key, :func:`stack_key`) from the starts ``x0`` (B, 4)."""
     return _BatchIteration(problems, options).run(np.array(x0, dtype=float))
 
 
@@ -122,7 +122,6 @@ class _BatchIteration:
         self.evaluations = np.ones(size, dtype=int)
         self.status = [Status.MAX_ITERATIONS] * size
         self.detail = [""] * size
-        self.fallback = np.zeros(size, dtype=bool)
         self.x = np.zeros((size, 4))
 
     # -- per-problem state over the batch ---------------------------------------------------
@@ -197,7 +196,7 @@ class _BatchIteration:
             self.x[k], self.status[k], self.detail[k] = x[j], status, detail
 
     def run(self, x0) -> list[Outcome | None]:
-        """``_Iteration.run`` for every problem from its start; ``None`` for one to solve again."""
+        """``_Iteration.run`` for every problem from its start."""
         opts = self.options
         size = len(self.problems)
         idx = np.arange(size)
@@ -218,14 +217,12 @@ class _BatchIteration:
             pattern = np.zeros(idx.size, dtype=int)
             for i, (_, present, *_rest) in enumerate(rows):
                 pattern |= present.astype(int) << i
-            step, projected, failed, fallback = self.steps(idx, x, f, jac, rows, pattern)
-            self.fallback[idx[fallback]] = True
-            self.stop(idx[fallback], x[fallback], Status.SOLVER_ERROR, "solved by the scalar solver")
-            self.stop(idx[failed == 1], x[failed == 1], Status.NUMERICAL_ERROR, "rank-deficient Jacobian")
-            self.stop(idx[failed == 2], x[failed == 2], Status.NUMERICAL_ERROR, "non-finite step")
+            step, projected, failed = self.steps(idx, x, f, jac, rows, pattern)
+            for code, detail in enumerate(FAILURES, start=1):
+                self.stop(idx[failed == code], x[failed == code], Status.NUMERICAL_ERROR, detail)
             predicted = dots(projected)
             stationary = feasible & (predicted <= opts["rtol"] * merit)
-            keep = (failed == 0) & ~fallback
+            keep = failed == 0
             idx, x, step, merit, pattern, feasible, stationary = _keep(keep, idx, x, step, merit, pattern, feasible,
                                                                        stationary)
             rows = [_keep(keep, *row) for row in rows]
@@ -261,15 +258,17 @@ class _BatchIteration:
             keep = ~capped & ~done & ~limit
             idx, x, f, jac, feasible = _keep(keep, idx, x, f, jac, feasible)
         on_bound = self.on_bound()
-        return [None if self.fallback[k] else self.outcome(k, on_bound[k]) for k in range(size)]
+        return [self.outcome(k, on_bound[k]) for k in range(size)]
 
     def steps(self, idx, x, f, jac, rows, pattern):
         """Gauss-Newton steps of every problem: per pattern of rows present (and count of
-        curvature rows) one stacked Householder QR. Returns step, projected ``Q^T rhs``, a code
-        (0 ok, 1 rank-deficient, 2 non-finite step) and the fallback mask."""
+        curvature rows) one stacked Householder QR of ``[system | rhs]`` (``householder_r``: U
+        and ``Q^T rhs`` read off R, no Q formed). Returns step, projected ``Q^T rhs`` and a code
+        (0 ok, 1 rank-deficient, 2 non-finite step, 3 non-finite constraint rows)."""
         n = idx.size
         step, projected = np.zeros((n, 4)), np.zeros((n, 4))
-        failed, fallback = np.zeros(n, dtype=int), np.zeros(n, dtype=bool)
+        failed = np.zeros(n, dtype=int)
+        data = jac.shape[1]
         for code in np.unique(pattern):
             sel = np.flatnonzero(pattern == code)
             present = [i for i in range(len(rows)) if code >> i & 1]
@@ -280,50 +279,41 @@ class _BatchIteration:
                 extra, counts = curvature_rows(self.bounds, idx[sel], x[sel], f[sel], jac[sel], present, grads, values)
                 self.curvature_rows[idx[sel[counts > 0]]] += 1
             for c in np.unique(counts):
-                part = sel[counts == c]
-                where = part
-                if not present and not c:   # the data rows alone (already checked finite)
-                    system, vector = (jac, f) if part.size == n else (jac[part], f[part])
-                else:
-                    # rows ordered as the scalar solver's: slack rows, data rows, curvature rows
-                    k, data = len(present), jac.shape[1]
-                    system, vector = np.empty((part.size, k + data + c, 4)), np.zeros((part.size, k + data + c))
+                where = sel[counts == c]
+                # rows ordered as the scalar solver's: slack rows, data rows, curvature rows
+                k = len(present)
+                aug = np.empty((where.size, k + data + c, 5))
+                if where.size == n:
+                    aug[:, k:k + data, :4], aug[:, k:k + data, 4] = jac, f
+                else:   # gather straight into the system
+                    np.take(jac, where, axis=0, out=aug[:, k:k + data, :4], mode="clip")
+                    np.take(f, where, axis=0, out=aug[:, k:k + data, 4], mode="clip")
+                if k:
                     for j, i in enumerate(present):
-                        system[:, j], vector[:, j] = rows[i][3][part], rows[i][2][part]
-                    if part.size == n:
-                        system[:, k:k + data], vector[:, k:k + data] = jac, f
-                    else:   # gather straight into the system
-                        np.take(jac, part, axis=0, out=system[:, k:k + data], mode="clip")
-                        np.take(f, part, axis=0, out=vector[:, k:k + data], mode="clip")
+                        aug[:, j, :4], aug[:, j, 4] = rows[i][3][where], rows[i][2][where]
                     if c:
-                        system[:, k + data:] = extra[counts == c, :c]
-                    good = (np.all(np.isfinite(system[:, :k]), axis=(1, 2)) & np.all(np.isfinite(vector[:, :k]), axis=1)
-                            & np.all(np.isfinite(system[:, k + data:]), axis=(1, 2)))
-                    fallback[where[~good]] = True
+                        aug[:, k + data:, :4], aug[:, k + data:, 4] = extra[counts == c, :c], 0.0
+                    good = np.isfinite(aug[:, :k]).all(axis=(1, 2)) & np.isfinite(aug[:, k + data:]).all(axis=(1, 2))
+                    failed[where[~good]] = 3
                     if not np.all(good):
-                        where, system, vector = where[good], system[good], vector[good]
-                if not where.size:
-                    continue
-                q, upper = np.linalg.qr(system)
-                proj = np.matmul(q.transpose(0, 2, 1), vector[:, :, None])[..., 0]
+                        where, aug = where[good], aug[good]
+                    if not where.size:
+                        continue
+                factor = householder_r(aug)
+                proj = factor[:, :4, 4].copy()        # Q^T rhs
                 projected[where] = proj
-                rank = np.all(np.diagonal(upper, axis1=1, axis2=2) != 0.0, axis=1)
+                rank = np.all(factor[:, _DIAGONAL, _DIAGONAL] != 0.0, axis=1)
                 failed[where[~rank]] = 1
-                finite = np.all(np.isfinite(upper), axis=(1, 2)) & np.all(np.isfinite(proj), axis=1)
-                fallback[where[rank & ~finite]] = True  # the scalar solve_triangular raises there
-                solve = np.flatnonzero(rank & finite)
-                # scipy.linalg.solve_triangular(u, -p) of a C-ordered factor is trtrs on u^T, transposed
-                out = [_TRTRS(u.T, p, 1, 1) for u, p in zip(upper[solve], -proj[solve])]
+                solve = np.flatnonzero(rank)
+                out = [back_substitution(u, p) for u, p in zip(factor[solve, :4, :4], -proj[solve])]
                 if not out:
                     continue
                 info = np.array([o[1] for o in out])
                 s = np.array([o[0] for o in out])
-                fallback[where[solve[info != 0]]] = True
-                bad = (info == 0) & ~np.all(np.isfinite(s), axis=1)
+                bad = (info != 0) | ~np.all(np.isfinite(s), axis=1)
                 failed[where[solve[bad]]] = 2
-                good = (info == 0) & ~bad
-                step[where[solve[good]]] = s[good]
-        return step, projected, failed, fallback
+                step[where[solve[~bad]]] = s[~bad]
+        return step, projected, failed
 
     def line_search(self, idx, x, step, merit, rows, pattern):
         """Step halving over the batch: a problem is evaluated while it has not decreased its merit."""
@@ -334,6 +324,7 @@ class _BatchIteration:
         out = None      # (trial, f, jac, merit) of the accepted trials, filled once one is refused
         pending = np.arange(n)
         correct = opts["second_order_correction"]
+        stacked = {}    # per pattern: the constraints present, their gradients (n, k, 4) and values (n, k) at x
         for _ in range(opts["max_halvings"] + 1):
             trial = x[pending] + z[pending][:, None] * step[pending]
             if correct:
@@ -342,11 +333,13 @@ class _BatchIteration:
                         continue
                     sel = np.flatnonzero(pattern[pending] == code)
                     at = pending[sel]
-                    present = [i for i in range(len(rows)) if code >> i & 1]
-                    grads = np.stack([rows[i][4][at] for i in present], axis=1)
-                    values = np.stack([rows[i][0][at] for i in present], axis=1)
+                    if code not in stacked:
+                        present = [i for i in range(len(rows)) if code >> i & 1]
+                        stacked[code] = (present, np.stack([rows[i][4] for i in present], axis=1),
+                                         np.stack([rows[i][0] for i in present], axis=1))
+                    present, grads, values = stacked[code]
                     trial[sel], corrected = second_order_correction(self.bounds, idx[at], x[at], trial[sel], present,
-                                                                     grads, values)
+                                                                     grads[at], values[at])
                     self.corrections[idx[at[corrected]]] += 1
             f_t, jac_t = self.data.residuals_and_jacobian(idx[pending], trial)
             self.evaluations[idx[pending]] += 1
