@@ -101,9 +101,25 @@ def _solve_stack(problems, stack, x0, merged, options, results) -> None:
                       f"solving its {len(batch)} problems one at a time", RuntimeWarning, stacklevel=3)
         outcomes = [None] * len(batch)
     elapsed = (time.perf_counter() - tic) / len(batch)
-    for k, problem, outcome in zip(stack, batch, outcomes):
+    costs = _stacked_costs(batch, outcomes)
+    for j, (k, problem, outcome) in enumerate(zip(stack, batch, outcomes)):
         if outcome is None:
             results[k] = solve(problem, "gauss-newton", **options)
         else:
             results[k] = _result(problem, "gauss-newton", outcome.x, outcome.status, outcome.iterations,
-                                 outcome.evaluations, elapsed, outcome.extras)
+                                 outcome.evaluations, elapsed, outcome.extras, cost=costs[j])
+
+
+def _stacked_costs(batch, outcomes) -> list:
+    """``problem.cost(x)`` of every finite outcome from the stacked residuals (bit for bit the
+    same sums, one vectorized evaluation instead of one per problem); ``None`` elsewhere."""
+    from .solvers.stacked import StackedData, dots
+
+    xs = np.array([np.zeros(4) if o is None else o.x for o in outcomes], dtype=float)
+    ok = np.array([o is not None for o in outcomes]) & np.all(np.isfinite(xs), axis=1)
+    costs: list = [None] * len(batch)
+    if ok.any():
+        index = np.flatnonzero(ok)
+        for j, value in zip(index, dots(StackedData(batch).residuals_and_jacobian(index, xs[ok])[0])):
+            costs[j] = float(value)
+    return costs

@@ -58,17 +58,20 @@ def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
                    elapsed, outcome.extras)
 
 
-def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras) -> Result:
+def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras, cost=None) -> Result:
     """The Result, with cost and violation recomputed from the Problem, and one set of rules for
     every solver: a success must meet ``problem.max_violation(x) <= FEASIBILITY_RTOL``
     (violations over each constraint's scale; else INFEASIBLE) and have finite x and cost
     (else NUMERICAL_ERROR); an estimate that ran away (:func:`diverged`) is DIVERGED whatever
-    the solver reported. ``extras["violations"]`` gives each constraint's own, in its unit."""
+    the solver reported. ``extras["violations"]`` gives each constraint's own, in its unit.
+    ``cost``: ``problem.cost(x)`` when the caller has computed it from the Problem already
+    (``solve_batch``, from its stacked residuals, bit for bit the same number)."""
     x = np.array(x, dtype=float)
     extras = dict(extras)
     if np.all(np.isfinite(x)):
         violations = problem.violations(x) if problem.constraints else None
-        cost, violation = problem.cost(x), problem.max_violation(x, violations)
+        cost = problem.cost(x) if cost is None else float(cost)
+        violation = problem.max_violation(x, violations)
         if problem.constraints:
             extras["violations"] = dict(zip((c.label for c in problem.constraints), violations.tolist()))
     else:
