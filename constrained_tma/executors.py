@@ -165,7 +165,7 @@ class DaskExecutor(Executor):
             from distributed import Client, LocalCluster
         except ImportError:
             raise ImportError("the Dask executor requires that the optional package `distributed` is "
-                              'installed: pip install "dask[distributed]"') from None
+                              'installed: pip install "constrained-tma[dask]"') from None
         self.address = address
         self._cluster = None
         if address == "local":

@@ -331,7 +331,9 @@ class BoxQpStep:
             installed = [name for name in QP_PREFERENCE if name in qpsolvers.available_solvers]
             qp_solver = (installed or list(qpsolvers.available_solvers) or [None])[0]
         if qp_solver not in qpsolvers.available_solvers:
-            raise ValueError(f"qp_solver {qp_solver!r} is not installed; available: "
+            hint = (' (the [qp] extra installs it: pip install "constrained-tma[qp]")'
+                    if qp_solver in QP_PREFERENCE else "")
+            raise ValueError(f"qp_solver {qp_solver!r} is not installed{hint}; available: "
                              f"{', '.join(qpsolvers.available_solvers)}")
         self.qp_solver = qp_solver
         self.name = qp_solver

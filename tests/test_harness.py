@@ -104,7 +104,7 @@ def test_unknown_solver_and_option_are_refused_before_any_work(tmp_path):
 # -- executors ------------------------------------------------------------------------------
 @needs_two
 def test_serial_pool_and_dask_give_identical_tables():
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="the Dask executor needs the [dask] extra: pip install 'constrained-tma[dask]'")
     scn = tiny(runs=2)
     serial = harness.sweep(scn, SOLVERS, executor=SerialExecutor())
     with ProcessExecutor(2) as pool:
@@ -119,7 +119,7 @@ def test_serial_pool_and_dask_give_identical_tables():
 
 
 def test_unreachable_dask_scheduler_is_a_clear_error(closed_port):
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="the Dask executor needs the [dask] extra: pip install 'constrained-tma[dask]'")
     from constrained_tma.executors import ExecutorError
 
     with pytest.raises(ExecutorError, match="cannot reach the Dask scheduler"):

@@ -265,7 +265,9 @@ def test_numerical_failure_is_reported_silently(solver, capfd):
     assert capfd.readouterr() == ("", "")
 
 
-@pytest.mark.parametrize("backend", [b for b in ("highs", "osqp") if b in qpsolvers.available_solvers])
+@pytest.mark.parametrize("backend", [b if b in qpsolvers.available_solvers else pytest.param(
+    b, marks=pytest.mark.skip(reason=f"backend {b} needs the [qp] extra: pip install 'constrained-tma[qp]'"))
+    for b in ("highs", "osqp")])
 def test_backends_that_print_stay_quiet(backend, capfd):
     # HiGHS prints a banner the first time it runs in a process, OSQP's polish a line per QP.
     res = ctma.solve(fig6(2.0).modes["inequality"], "sqp-box", qp_solver=backend)
