@@ -2,7 +2,9 @@
 success rate, with each time as a ratio to the SciPy baseline measured in the same run
 (``scipy-lsq`` for the unconstrained mode, ``scipy-slsqp`` for the constrained ones); then the
 paper's ``gauss-newton`` against ``scipy.optimize.least_squares`` with the same analytic
-Jacobian, and IPOPT's build cost against its per-solve overhead once built.
+Jacobian, and IPOPT's build cost against its per-solve overhead once built (with
+``CTMA_IPOPT_COMPILE=1`` in the environment, ipopt's evaluations compiled to C:
+:mod:`constrained_tma.solvers.casadi_nlp`).
 
     python benchmarks/bench.py [--repeats 3] [--solvers gauss-newton ipopt ...]
 
@@ -19,6 +21,7 @@ shared machine's load falls on every solver alike; compare the ratios, not the a
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -132,8 +135,10 @@ def ipopt_overhead(scenario):
     again = [ctma.solve(odd, "ipopt") for _ in range(10)]
     solve_ms = statistics.median(r.solve_time for r in again) * 1e3
     own_ms = statistics.median(r.extras.get("t_wall_total", np.nan) for r in again) * 1e3
+    compiled = os.environ.get("CTMA_IPOPT_COMPILE", "") not in ("", "0")
     print(f"\nipopt: first solve of a new shape {first_ms:.1f} ms ({casadi_.build_count() - builds} build, "
-          f"{first.status.name}); once built {solve_ms:.2f} ms per solve, of which IPOPT itself {own_ms:.2f} ms")
+          f"{first.status.name}); once built {solve_ms:.2f} ms per solve, of which IPOPT itself {own_ms:.2f} ms; "
+          f"compiled evaluations {'on (CTMA_IPOPT_COMPILE=1; a cached library builds at once)' if compiled else 'off'}")
 
 
 def main(argv=None) -> None:

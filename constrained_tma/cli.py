@@ -243,6 +243,14 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _figure_workers(args) -> int:
+    """Processes drawing the figures: ``--workers``, default the machine's cores (with
+    ``--dask``, this machine's)."""
+    from .executors import cores
+
+    return args.workers or cores()
+
+
 def cmd_reproduce(args) -> int:
     figures = _figures_module()
     from .report import write_report
@@ -271,8 +279,10 @@ def cmd_reproduce(args) -> int:
         say(f"note: {out_dir} also holds rows of {', '.join(others)}: reported beside {', '.join(solvers)}")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        # The figures are independent files: drawn by a process per core (or per --workers).
         paths = figures.save_figures(pd.concat(held.values(), ignore_index=True), out_dir, solvers=every,
-                                     scenarios={s.name: s for s in scenarios})
+                                     scenarios={s.name: s for s in scenarios}, workers=_figure_workers(args))
+    figures_s = time.perf_counter() - tic - sweeps_s
     for warning in caught:
         say(f"note: {warning.message}")
     report = write_report(held, out_dir, paths, scenarios={s.name: s for s in scenarios})
@@ -281,7 +291,7 @@ def cmd_reproduce(args) -> int:
     shares = harness.time_shares(pd.concat(tables.values(), ignore_index=True))
     print(format_table(["solver", "solve time [s]", "share of solve time"],
                        [[name, float(r.solve_time_s), float(r.share)] for name, r in shares.iterrows()]))
-    print(f"sweeps {sweeps_s:.1f} s, total {time.perf_counter() - tic:.1f} s; "
+    print(f"sweeps {sweeps_s:.1f} s, figures {figures_s:.1f} s, total {time.perf_counter() - tic:.1f} s; "
           f"{len(paths)} figures and {report} in {out_dir}")
     return 0
 

@@ -64,7 +64,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import warnings
 from pathlib import Path
 
 import pandas as pd
@@ -319,7 +318,7 @@ def panel_stem(key: str, scenario: str | None = None, mode: str | None = None) -
 
 
 def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *, theory: bool = True,
-                 scenarios: dict[str, Scenario] | None = None, panels: bool = True) -> list[Path]:
+                 scenarios: dict[str, Scenario] | None = None, panels: bool = True, workers: int = 1) -> list[Path]:
     """Draw and save every figure whose scenario is in ``table``, and a generic ratio figure for
     every mode no paper figure draws.
 
@@ -333,52 +332,17 @@ def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *
     scenario is present but which lacks a mode it needs (or a solver without that mode) is
     skipped with a warning (a panel leaves that solver out and names it in its title).
     Returns the written paths: per figure the per-solver files, then its panel.
+
+    ``workers``: processes drawing at once (each its own Agg canvases; the files are
+    independent). 1 (default) draws in this process. A figure's shared part (its rows, local
+    minima, theory overlays and title) is prepared once per process and reused for every
+    solver's file and the panel. Warnings raised while drawing are re-issued here, in the
+    order of the files, whichever process drew them (:mod:`~constrained_tma.figure_save`).
     """
     if fmt not in FORMATS:
         raise ValueError(f"fmt must be one of {FORMATS}, got {fmt!r}")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    present = list(pd.unique(table["scenario"]))
-    scenarios = scenarios or {}
-    written = []
-    auto = "auto" if theory else None
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    from .figure_save import save_all  # imports this module: loaded on first use
 
-    def solvers_of(rows):
-        return list(pd.unique(rows["solver"])) if solvers is None else [s for s in solvers
-                                                                        if s in set(rows["solver"])]
-
-    def save(stem: str, draw) -> None:
-        try:
-            fig = draw()
-        except FigureDataError as exc:
-            warnings.warn(f"{stem}: skipped ({exc})", stacklevel=3)
-            return
-        path = out_dir / f"{stem}.{fmt}"
-        fig.savefig(path, format=fmt)
-        written.append(path)
-
-    for key, (scenario, draw) in FIGURES.items():
-        if scenario not in present:
-            continue
-        rows = table[table["scenario"] == scenario]
-        names = solvers_of(rows)
-        given = scenarios.get(scenario)
-        if key in OVERLAY_FIGURES:
-            data = rows[rows["solver"].isin(names)]
-            if not data.empty:
-                save(_file_stem(key, None), lambda: draw(data, None, theory=auto, scenario=given))
-            continue
-        for solver in names:
-            save(_file_stem(key, solver), lambda: draw(rows, solver, theory=auto, scenario=given))
-        if panels and names:
-            save(panel_stem(key), lambda: draw_panels(key, rows, names, theory=auto, scenario=given))
-    for scenario in present:
-        rows = table[table["scenario"] == scenario]
-        names = solvers_of(rows)
-        for mode in ratio_modes(table, scenario):
-            for solver in names:
-                save(ratio_stem(scenario, mode, solver), lambda: draw_ratio(rows, mode, solver))
-            if panels and names:
-                save(panel_stem(RATIO_FIGURE, scenario, mode),
-                     lambda: draw_panels(RATIO_FIGURE, rows, names, mode=mode))
-    return written
+    return save_all(table, Path(out_dir), solvers, fmt, "auto" if theory else None, scenarios or {}, panels, workers)

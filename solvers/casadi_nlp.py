@@ -29,12 +29,35 @@ Scaling
 
 Options baked into an instance
     ``tol``, ``max_iter``, the Hessian, ``bound_relax_factor = 0`` (see the solver's module
-    docstring), silent output, and ``calc_lam_p`` off.
+    docstring), silent output, and ``calc_lam_p`` off. IPOPT's defaults are kept where a
+    measured alternative did not help or moved the optimum (fig6 grid x modes and the
+    straight catalogue x speed-bound modes, against the defaults): ``mu_strategy =
+    "adaptive"`` (19 % higher cost at some fig6 points: another local minimum), no NLP
+    scaling (3x the iterations), MUMPS without its scalings, ``fast_step_computation``,
+    ``min_refinement_steps = 0``, ``max_soc = 0`` (costs moved by up to 5e-8 relative, no
+    faster), SPRAL instead of MUMPS (2.6x slower), ``record_time`` off (no difference).
+
+Compiled evaluations (environment ``CTMA_IPOPT_COMPILE=1``, off by default)
+    The NLP's functions (cost, rows, their derivatives and the Hessian above) are written as
+    C by CasADi's code generator, compiled once with ``$CC`` (default ``gcc``, ``-O1``) into
+    ``$CTMA_CACHE/ipopt`` (default ``~/.cache/constrained-tma/ipopt``) under the SHA-256 of the
+    source, and IPOPT is built from that library: the same arithmetic, so the same iterates
+    (identical costs, iterations and x on the catalogue), 6-26 % less time per solve. A compile
+    takes 6-13 s per instance on the 2-core machine (-O0 compiles in 1.6 s but is no faster),
+    which a process pays once per new instance unless the library is cached from an earlier
+    run: hence off by default. Without a compiler, or if anything fails, the SX instance is
+    used (no error).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
 import threading
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -154,7 +177,43 @@ def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_i
         options["hess_lag"] = ca.Function("nlp_hess_l", [z, p, lam_f, lam_g], [ca.triu(hess)],
                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
     name = "_".join(["ctma_ipopt", str(samples), *(s.replace("-", "") for s in shape)])
-    return ca.nlpsol(name, "ipopt", nlp, options)
+    solver = ca.nlpsol(name, "ipopt", nlp, options)
+    if os.environ.get("CTMA_IPOPT_COMPILE", "") not in ("", "0"):
+        return _compiled(solver, nlp, options) or solver
+    return solver
+
+
+def _compiled(solver: ca.Function, nlp: dict, options: dict) -> ca.Function | None:
+    """``solver`` rebuilt from a compiled library of its functions (module docstring), or None."""
+    compiler = shutil.which(os.environ.get("CC", "gcc"))
+    if compiler is None:
+        return None
+    try:
+        folder = Path(os.environ.get("CTMA_CACHE", Path.home() / ".cache" / "constrained-tma")) / "ipopt"
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            gen = ca.CodeGenerator("ctma_nlp.c", {"with_header": False})
+            gen.add(ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp.get("g", ca.SX(0, 1))],
+                                ["x", "p"], ["f", "g"]))
+            for name in solver.get_function():
+                fn = solver.get_function(name)
+                if name == "nlp_hess_l":   # the names CasADi's factory looks up in a library
+                    fn = ca.Function(name, fn.sx_in(), fn.call(fn.sx_in()), ["x", "p", "lam_f", "lam_g"],
+                                     ["triu_hess_gamma_x_x"])
+                gen.add(fn)
+            gen.generate(tmp + os.sep)
+            source = Path(tmp) / "ctma_nlp.c"
+            library = folder / f"{hashlib.sha256(source.read_bytes()).hexdigest()[:32]}.so"
+            if not library.exists():  # compiled to a temporary name, then renamed: atomic for racing processes
+                partial = Path(tmp) / "nlp.so"
+                subprocess.run([compiler, "-fPIC", "-shared", "-O1", str(source), "-o", str(partial)],
+                               check=True, capture_output=True, timeout=600)
+                shutil.move(str(partial), str(library.with_suffix(f".{os.getpid()}.tmp")))
+                os.replace(library.with_suffix(f".{os.getpid()}.tmp"), library)
+        rest = {k: v for k, v in options.items() if k not in ("hess_lag", "expand")}
+        return ca.nlpsol(solver.name(), "ipopt", str(library), rest)
+    except Exception:  # noqa: BLE001 -- any failure (no write access, compiler error): the SX instance
+        return None
 
 
 def _instance(samples: int, shape: tuple[str, ...], options: dict) -> tuple[ca.Function, threading.Lock]:

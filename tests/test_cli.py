@@ -334,3 +334,29 @@ def test_reproduce_into_a_folder_reports_every_solver_it_holds(tmp_path, capsys,
     assert "Verdicts by solver" in report and "| # | gauss-newton | sqp-box |" in report
     assert drawn == [({"gauss-newton"}, ["gauss-newton"]), ({"gauss-newton", "sqp-box"}, ["gauss-newton", "sqp-box"])]
     assert set(storage.read_table(out / "fig6.parquet")["solver"]) == {"gauss-newton", "sqp-box"}
+
+
+def test_reproduce_draws_the_figures_with_a_process_per_core(monkeypatch):
+    # The figures are independent files: reproduce draws them with --workers processes,
+    # by default one per core this process may use (with --dask too: this machine's).
+    from constrained_tma import cli
+    from constrained_tma.executors import cores
+
+    parser = cli.build_parser()
+    assert cli._figure_workers(parser.parse_args(["reproduce", "--workers", "3"])) == 3
+    assert cli._figure_workers(parser.parse_args(["reproduce"])) == len(os.sched_getaffinity(0)) == cores()
+    assert cli._figure_workers(parser.parse_args(["reproduce", "--dask", "local"])) == cores()
+
+
+def test_reproduce_passes_the_worker_count_to_the_figures(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("matplotlib")
+    from constrained_tma import figures
+
+    asked = []
+    monkeypatch.setattr(figures, "save_figures", lambda *a, workers=1, **kw: asked.append(workers) or [])
+    out = tmp_path / "results"
+    code, stdout, err = run_cli(capsys, "reproduce", "--quick", "--solver", "gauss-newton", "--out", out,
+                                "--workers", "1", "--quiet")
+    assert code == 0, err
+    assert asked == [1]
+    assert "figures" in stdout.splitlines()[-1] and "sweeps" in stdout.splitlines()[-1]

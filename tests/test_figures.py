@@ -830,3 +830,33 @@ def test_save_figures_draws_the_generic_ratio_for_user_modes_only(user_table, tm
     assert figures.ratio_modes(user_table.assign(scenario="fig8"), "fig8") == []     # figure 9 draws them all
     assert figures.ratio_modes(user_table.assign(scenario="mine"), "mine") == ["equality", "inequality",
                                                                               "speed+course", "near"]
+
+
+def test_save_figures_in_processes_draws_the_same_files_as_the_draw_functions(user_table, tmp_path):
+    # Parallel rendering (workers=2) and the per-figure shared preparation must give the files,
+    # order, warnings and pixels of drawing each file on its own with its draw function.
+    table = user_table[user_table["mode"] != "inequality"]           # fig6b is skipped with a warning
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        paths = figures.save_figures(table, tmp_path / "pool", solvers=["gauss-newton"], workers=2)
+    names = [p.name for p in paths]
+    assert names == ["fig6a_gauss-newton.png", "fig6a.png", "ratio_fig6_speed_course_gauss-newton.png",
+                     "ratio_fig6_speed_course.png", "ratio_fig6_near_gauss-newton.png", "ratio_fig6_near.png"]
+    assert any("fig6b_gauss-newton: skipped" in str(w.message) for w in caught)
+    alone = {"fig6a_gauss-newton.png": figures.draw_fig6a(table, "gauss-newton"),
+             "fig6a.png": figures.draw_panels("fig6a", table, ["gauss-newton"]),
+             "ratio_fig6_near_gauss-newton.png": figures.draw_ratio(table, "near", "gauss-newton"),
+             "ratio_fig6_near.png": figures.draw_panels(figures.RATIO_FIGURE, table, ["gauss-newton"], mode="near")}
+    for name, fig in alone.items():
+        fig.savefig(tmp_path / name, format="png")
+        assert np.array_equal(mpimg.imread(tmp_path / name), mpimg.imread(tmp_path / "pool" / name)), name
+    serial = figures.save_figures(table, tmp_path / "serial", solvers=["gauss-newton"], workers=1)
+    assert [p.name for p in serial] == names
+    for a, b in zip(serial, paths):
+        assert np.array_equal(mpimg.imread(a), mpimg.imread(b)), a.name
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True, "2"])
+def test_save_figures_refuses_a_bad_worker_count(tables, tmp_path, workers):
+    with pytest.raises(ValueError, match="workers"):
+        figures.save_figures(tables["fig6"], tmp_path, workers=workers)

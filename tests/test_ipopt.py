@@ -212,3 +212,24 @@ def test_a_failed_full_problem_after_phase_one_is_solved_again_in_one_phase():
     assert res.iterations > single.iterations          # the failed attempt's iterations are counted
     np.testing.assert_allclose(res.x, single.x, rtol=1e-12)
     assert res.cost == pytest.approx(ctma.solve(problem, "gauss-newton").cost, rel=1e-5)
+
+
+@pytest.mark.slow  # the first compile of an NLP takes ~8 s
+def test_compiled_evaluations_give_the_same_solve(tmp_path, monkeypatch):
+    """CTMA_IPOPT_COMPILE=1: the NLP compiled to C gives bit for bit the same solve, cached on disk."""
+    import shutil
+
+    from constrained_tma.solvers import casadi_nlp
+
+    if shutil.which("gcc") is None:
+        pytest.skip("no C compiler")
+    p = ctma.load_scenario("fig6").realize(frequency=1.0).modes["equality"]
+    plain = ctma.solve(p, "ipopt")
+    monkeypatch.setenv("CTMA_IPOPT_COMPILE", "1")
+    monkeypatch.setenv("CTMA_CACHE", str(tmp_path))
+    casadi_nlp.clear_cache()
+    compiled = ctma.solve(p, "ipopt")
+    casadi_nlp.clear_cache()
+    assert list((tmp_path / "ipopt").glob("*.so"))
+    assert compiled.cost == plain.cost and compiled.iterations == plain.iterations
+    np.testing.assert_array_equal(compiled.x, plain.x)
