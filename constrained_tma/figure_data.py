@@ -68,15 +68,19 @@ def scenario_rows(table: pd.DataFrame, scenario: str) -> pd.DataFrame:
     raise FigureDataError(f"table has no rows of scenario {scenario!r} (it holds {names})")
 
 
-def one_solver(rows: pd.DataFrame, solver: str | None) -> str:
-    names = list(pd.unique(rows["solver"]))
-    if solver is None:
+def pick_one(names: list, value, what: str, shows: str):
+    """``value``, checked to be one of ``names`` (the table's ``what``s); None: the only one."""
+    if value is None:
         if len(names) != 1:
-            raise FigureDataError(f"this figure shows one solver; pick one of {names}")
+            raise FigureDataError(f"{shows}; pick one of {names}")
         return names[0]
-    if solver not in names:
-        raise FigureDataError(f"table has no rows of solver {solver!r} (it holds {names})")
-    return solver
+    if value not in names:
+        raise FigureDataError(f"table has no rows of {what} {value!r} (it holds {names})")
+    return value
+
+
+def one_solver(rows: pd.DataFrame, solver: str | None) -> str:
+    return pick_one(list(pd.unique(rows["solver"])), solver, "solver", "this figure shows one solver")
 
 
 def mode_rows(rows: pd.DataFrame, mode: str) -> pd.DataFrame:

@@ -18,7 +18,7 @@ import pandas as pd
 from .figure_common import (FLOOR_TEXT, PARAMETER_COLORS, RATIO_LABEL, Spec, amplitude_style, amplitude_text,
                             constraints_text, draw_theory, mode_text, plain, solver_rows, theory_notes,
                             unit_ratio_line, wrapped)
-from .figure_data import FigureDataError, constrained_modes, mode_rows, ratio_points
+from .figure_data import FigureDataError, constrained_modes, mode_rows, pick_one, ratio_points
 from .figure_marks import Panel, count_marks, draw_exact, draw_failed, draw_local_minima
 from .metrics import PARAMETERS
 
@@ -80,14 +80,7 @@ def improvement_figure(spec: Spec, mode: str, table, solver, ax, theory) -> Pane
 
 def ratio_mode(rows: pd.DataFrame, mode: str | None) -> str:
     """``mode``, checked to be among the rows' constrained modes; None: the only one there is."""
-    modes = constrained_modes(rows)
-    if mode is None:
-        if len(modes) != 1:
-            raise FigureDataError(f"the ratio figure shows one mode; pick one of {modes}")
-        return modes[0]
-    if mode not in modes:
-        raise FigureDataError(f"table has no rows of constrained mode {mode!r} (it holds {modes})")
-    return mode
+    return pick_one(constrained_modes(rows), mode, "constrained mode", "the ratio figure shows one mode")
 
 
 def ratio_figure(spec: Spec, mode: str | None, table, solver, ax, theory) -> Panel:
