@@ -226,7 +226,7 @@ def test_bad_arguments_are_one_line_and_exit_2(capsys, tmp_path, monkeypatch, ar
 
 
 def test_unreachable_dask_address_is_one_line_and_exit_2(tmp_path, capsys):
-    pytest.importorskip("distributed")
+    pytest.importorskip("distributed", reason="the Dask executor needs the [dask] extra: pip install 'constrained-tma[dask]'")
     address = f"tcp://127.0.0.1:{_closed_port()}"
     code, out, err = run_cli(capsys, "sweep", "fig6", "--dask", address, "--dask-timeout", "0.5",
                              "--out", tmp_path / "t.parquet", "--quiet")
@@ -360,3 +360,19 @@ def test_reproduce_passes_the_worker_count_to_the_figures(tmp_path, capsys, monk
     assert code == 0, err
     assert asked == [1]
     assert "figures" in stdout.splitlines()[-1] and "sweeps" in stdout.splitlines()[-1]
+
+
+def test_import_from_the_checkout_root_maps_solvers_and_scenarios():
+    """Python started in the checkout root imports the source folder ahead of an installed copy;
+    its solvers/ and scenarios/ are mapped as constrained_tma.solvers / .scenarios there too."""
+    root = Path(__file__).resolve().parent.parent
+    code = ("import constrained_tma as c, constrained_tma.solvers as s; "
+            "print(c.__file__, s.__file__, c.available_solvers()[0], c.load_scenario('fig6').name)")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    done = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, env=env,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    package, solvers_init, first, name = done.stdout.split()
+    assert Path(package).resolve() == root / "constrained_tma" / "__init__.py"   # the source folder
+    assert Path(solvers_init).resolve() == root / "solvers" / "__init__.py"
+    assert (first, name) == ("gauss-newton", "fig6")
