@@ -133,6 +133,13 @@ def _smoothing(tables, solver):
     return "max |error| at f_n >= 5 over the peak: " + ", ".join(parts), from_tests(passed)
 
 
+def _paired_curves(rows, amplitude):
+    """The speed-error curves at +amplitude and -amplitude on their common frequencies."""
+    plus, minus = speed_curve(rows, amplitude), speed_curve(rows, -amplitude)
+    common = plus.index.intersection(minus.index)
+    return plus.loc[common], minus.loc[common]
+
+
 def _negative_shift(tables, solver):
     rows = scenario_rows(tables, "fig4", solver)
     amplitudes = _paired_amplitudes(rows)
@@ -140,9 +147,7 @@ def _negative_shift(tables, solver):
         raise NotEvaluated("`fig4` has no amplitude pair +d, -d")
     parts, moved, main_left = [], [], []
     for a in amplitudes:
-        plus, minus = speed_curve(rows, a), speed_curve(rows, -a)
-        common = plus.index.intersection(minus.index)
-        plus, minus = plus.loc[common], minus.loc[common]
+        plus, minus = _paired_curves(rows, a)
         both = plus.abs() + minus.abs()  # the lobes of both curves: split where the sum has its zeros
         peaks = lobe_peaks([plus, minus], both)
         shifts = [(fm - fp) / fp for (fp, _), (fm, _) in peaks]
@@ -166,9 +171,7 @@ def _rotation_mirror(tables, solver):
         raise NotEvaluated("`fig5` has no amplitude pair +theta0, -theta0")
     signed, magnitude, parts = [], [], []
     for a in amplitudes:
-        plus, minus = speed_curve(rows, a), speed_curve(rows, -a)
-        common = plus.index.intersection(minus.index)
-        plus, minus = plus.loc[common], minus.loc[common]
+        plus, minus = _paired_curves(rows, a)
         peak = float(plus.abs().max())
         signed.append(float((minus - plus).abs().max()) / peak)
         magnitude.append(float((minus.abs() - plus.abs()).abs().max()) / peak)

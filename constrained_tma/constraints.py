@@ -176,7 +176,10 @@ class Functional:
         if self.time is None:
             matrix, offset = velocity, np.zeros(2)
         else:
-            k = _sample_index(problem, self.time, self.name)
+            try:
+                k = problem.sample_index(self.time)
+            except ValueError as exc:
+                raise ValueError(f"{self.name}: {exc}") from None
             t = float(problem.times[k])
             position = np.hstack([np.eye(2), t * np.eye(2)])   # r(t) = r(0) + t v
             sensors = problem.sensors[k]
@@ -190,16 +193,6 @@ class Functional:
         offset.setflags(write=False)
         return BoundFunctional(name=self.name, kind=self.kind, matrix=matrix, offset=offset, unit=self.unit,
                                center=float(center), scale_floor=self.scale_floor)
-
-
-def _sample_index(problem, time: float, name: str) -> int:
-    times = problem.times
-    tol = 1e-9 * max(1.0, float(np.max(np.abs(times))))
-    hits = np.flatnonzero(np.abs(times - time) <= tol)
-    if hits.size == 0:
-        raise ValueError(f"{name}: t = {time!r} s is not a sample time of the Problem "
-                         f"(t_k = k T: {times[0]:g}, {times[1]:g}, ..., {times[-1]:g} s)")
-    return int(hits[0])
 
 
 def _time(t, name: str) -> float:

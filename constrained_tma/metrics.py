@@ -23,21 +23,12 @@ PARAMETERS = ("range", "bearing", "speed", "course")
 COLLINEAR_ATOL = 1e-9
 
 
-def _sample(problem: Problem, at: float) -> int:
-    """Index of the sample time ``at`` (s); ``ValueError`` when it is not one."""
-    hits = np.flatnonzero(np.abs(problem.times - float(at)) <= 1e-9 * max(1.0, float(problem.times[-1])))
-    if hits.size == 0:
-        raise ValueError(f"at = {at!r} s is not a sample time of the Problem "
-                         f"({problem.times[0]:g}, {problem.times[1]:g}, ..., {problem.times[-1]:g} s)")
-    return int(hits[0])
-
-
 def polar_state(x, problem: Problem, at: float = 0.0) -> dict[str, float]:
     """Range (L) and true bearing (deg) of ``r(at) = r(0) + at v`` from the middle sensor's
     assumed position at sample time ``at`` (default t = 0, DESIGN section 3), speed (L/s) and
     course (deg); course is NaN for a zero velocity."""
     x = np.asarray(x, dtype=float)
-    k = _sample(problem, at)
+    k = problem.sample_index(at, what="at")
     offset = x[:2] + problem.times[k] * x[2:] - problem.sensors[k, 1]
     speed = float(np.hypot(x[2], x[3]))
     return {

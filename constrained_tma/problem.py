@@ -183,6 +183,16 @@ class Problem:
         violations = self.violations(x) if violations is None else violations
         return float(np.max(violations / self._scales))
 
+    def sample_index(self, t, what: str = "t") -> int:
+        """Index k of the sample time ``t_k = t`` (s, to 1e-9 of the window); ``ValueError``
+        naming ``what`` when ``t`` is not a sample time."""
+        times = self.times
+        hits = np.flatnonzero(np.abs(times - float(t)) <= 1e-9 * max(1.0, float(np.max(np.abs(times)))))
+        if hits.size == 0:
+            raise ValueError(f"{what} = {t!r} s is not a sample time of the Problem "
+                             f"(t_k = k T: {times[0]:g}, {times[1]:g}, ..., {times[-1]:g} s)")
+        return int(hits[0])
+
     # -- model ------------------------------------------------------------------
     def contact_positions(self, x) -> np.ndarray:
         """Contact track ``r(t_k) = r(0) + v t_k``, eq. (4.4), shape (N, 2)."""
