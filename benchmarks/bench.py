@@ -16,6 +16,16 @@ run, median iterations, success, and the share of points at the best cost of any
 
 Solvers are interleaved case by case and the fastest of ``--repeats`` solves is kept, so the
 shared machine's load falls on every solver alike; compare the ratios, not the absolute times.
+
+First of all, the goals of issue 11 (``--goals`` prints only these): on the figure-6 grid,
+gauss-newton and ipopt against what a user would write with SciPy (:mod:`user_scipy`, timed in
+the same run, interleaved case by case): ``least_squares(method="trf")`` with the analytic
+Jacobian for the unconstrained mode, SLSQP in whitened variables with the speed bound on S^2
+for the equality; each row with the largest relative cost gap to the baseline's optimum. Then
+the Monte Carlo throughput of ``solve_batch`` at B = 100, 1,000 and 10,000 fig8 problems (a mix
+of the unconstrained and equality modes, :mod:`bench_batch`) against ``solve`` one at a time in
+the same run and against the issue's 1,200 problems/s. ``ctma reproduce``'s time is
+``benchmarks/bench_reproduce.py``'s (a minute or more).
 """
 
 from __future__ import annotations
@@ -29,6 +39,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 import constrained_tma as ctma
+from user_scipy import least_squares_fit, slsqp_fit
 
 BASELINE = {"unconstrained": "scipy-lsq"}
 CONSTRAINED_BASELINE = "scipy-slsqp"
@@ -141,10 +152,77 @@ def ipopt_overhead(scenario):
           f"compiled evaluations {'on (CTMA_IPOPT_COMPILE=1; a cached library builds at once)' if compiled else 'off'}")
 
 
+GOALS = (  # (solver, mode, baseline, goal ratio) of issue 11
+    ("gauss-newton", "unconstrained", "least_squares", 0.5),
+    ("gauss-newton", "equality", "SLSQP", 0.25),
+    ("ipopt", "equality", "SLSQP", 0.5),
+    ("ipopt", "unconstrained", "least_squares", 1.5),
+)
+ISSUE_THROUGHPUT = 1200.0   # problems/s one at a time when issue 11 was filed
+
+
+def baseline(problem, kind: str):
+    """The user's SciPy solve of ``problem`` (``least_squares`` or ``SLSQP``) as (x, cost)."""
+    res = least_squares_fit(problem) if kind == "least_squares" else slsqp_fit(problem, *problem.speed_bounds)
+    return res.x, problem.cost(res.x)
+
+
+def goal_table(cases, repeats, solvers):
+    """The per-solve rows of issue 11's table (module docstring)."""
+    rows = [g for g in GOALS if g[0] in solvers]
+    times = {g: ([], [], []) for g in rows}
+    for case in cases:
+        for g in rows:
+            name, mode, kind, _ = g
+            problem = case.modes[mode]
+            (x, base_cost), t_base = fastest(lambda: baseline(problem, kind), repeats)
+            res, t = fastest(lambda: ctma.solve(problem, name), repeats)
+            ours, base, gap = times[g]
+            ours.append(t)
+            base.append(t_base)
+            gap.append((res.cost - base_cost) / base_cost)
+    print(f"issue 11 goals, figure-6 grid ({len(cases)} frequencies), fastest of {repeats}, interleaved")
+    print(f"{'solver':<14}{'mode':<15}{'vs the user':<15}{'ms':>7}{'user ms':>9}{'ratio':>7}{'goal':>7}"
+          f"{'met':>5}{'cost gap (max, min)':>24}")
+    for g in rows:
+        name, mode, kind, goal = g
+        ours, base, gap = times[g]
+        ratio = statistics.median(ours) / statistics.median(base)
+        print(f"{name:<14}{mode:<15}{kind:<15}{statistics.median(ours) * 1e3:>7.2f}"
+              f"{statistics.median(base) * 1e3:>9.2f}{ratio:>7.2f}{goal:>7.2f}{'yes' if ratio <= goal else 'no':>5}"
+              f"{f'{max(gap):+.1e}, {min(gap):+.1e}':>24}")
+    print("(cost gap: (ours - user's) / user's; negative: ours lower)")
+
+
+def throughput_table(sizes, loop_count):
+    """``solve_batch`` problems/s on fig8 problems (half unconstrained, half equality)."""
+    import bench_batch
+
+    pool = bench_batch.problems(bench_batch.scenario_with(), max(max(sizes) // 2, loop_count))
+    mixed = [p for pair in zip(pool["unconstrained"], pool["equality"]) for p in pair]
+    loop, loop_time = bench_batch.timed(lambda: [ctma.solve(p) for p in mixed[:loop_count]])
+    loop_rate = loop_count / loop_time
+    print(f"\nMonte Carlo throughput, gauss-newton, fig8 problems (N = {mixed[0].samples}), unconstrained and "
+          f"equality alternating; CPU time, fastest of {bench_batch.REPEATS}")
+    print(f"one at a time: {loop_rate:.0f} problems/s ({loop_count} problems)")
+    print(f"{'B':>7}{'batch p/s':>11}{'vs loop':>9}{'vs 1,200':>10}{'us/problem':>12}{'equal to solve':>16}")
+    for size in sizes:
+        batch, batch_time = bench_batch.timed(lambda: ctma.solve_batch(mixed[:size]))
+        checked = min(size, loop_count)
+        equal = sum(bench_batch.same(b, s) for b, s in zip(batch[:checked], loop[:checked]))
+        rate = size / batch_time
+        print(f"{size:>7}{rate:>11.0f}{rate / loop_rate:>9.1f}{rate / ISSUE_THROUGHPUT:>10.1f}"
+              f"{batch_time / size * 1e6:>12.0f}{f'{equal}/{checked}':>16}")
+    print("(growth with B and with N: python benchmarks/bench_batch.py)")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="solves per case; the fastest is kept")
     parser.add_argument("--solvers", nargs="+", default=None, help="default: every installed solver")
+    parser.add_argument("--goals", action="store_true", help="only the goals of issue 11")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000], help="solve_batch sizes B")
+    parser.add_argument("--loop", type=int, default=600, help="problems solved one at a time for the throughput")
     args = parser.parse_args(argv)
     solvers = args.solvers or ctma.available_solvers()
     scenario = ctma.load_scenario("fig6")
@@ -153,6 +231,12 @@ def main(argv=None) -> None:
         for mode in scenario.mode_names:
             if not (name == "scipy-lsq" and mode != "unconstrained"):
                 ctma.solve(cases[0].modes[mode], name)
+    goal_table(cases, args.repeats, solvers)
+    if "gauss-newton" in solvers:
+        throughput_table(sorted(args.sizes), args.loop)
+    if args.goals:
+        return
+    print()
     solver_table(cases, scenario.mode_names, solvers, args.repeats)
     gauss_newton_vs_least_squares(cases, args.repeats)
     general_bound_table(solvers, args.repeats)

@@ -4,7 +4,8 @@
 
 Validation is :func:`constrained_tma.solve`'s, for every problem before any is solved: the
 solver name, the option names and values (``dispatch._resolve_options``, one set of options
-for the whole batch, ``x0`` included), and the solver's ``check`` of each Problem. Each Result
+for the whole batch, ``x0`` included), and the solver's ``check`` of the first Problem and
+``check_problem`` of each other (the option checks once). Each Result
 is built by the front door's own ``dispatch._result`` (cost and violation recomputed from the
 Problem, the same status downgrades), so a Result of ``solve_batch`` is the Result of
 ``solve`` for that problem, except for ``solve_time``.
@@ -65,8 +66,8 @@ def solve_batch(problems, solver: str = "gauss-newton", **options) -> list[Resul
             raise ValueError(f"solve_batch() needs constrained_tma.Problem objects, got {type(problem).__name__}")
     impl = get_solver(solver)
     x0, merged = _resolve_options(impl, options)
-    for problem in problems:
-        impl.check(problem, merged)
+    for k, problem in enumerate(problems):
+        (impl.check_problem if k else impl.check)(problem, merged)
     if solver != "gauss-newton":
         return [solve(problem, solver, **options) for problem in problems]
 
@@ -101,25 +102,9 @@ def _solve_stack(problems, stack, x0, merged, options, results) -> None:
                       f"solving its {len(batch)} problems one at a time", RuntimeWarning, stacklevel=3)
         outcomes = [None] * len(batch)
     elapsed = (time.perf_counter() - tic) / len(batch)
-    costs = _stacked_costs(batch, outcomes)
-    for j, (k, problem, outcome) in enumerate(zip(stack, batch, outcomes)):
+    for k, problem, outcome in zip(stack, batch, outcomes):
         if outcome is None:
             results[k] = solve(problem, "gauss-newton", **options)
-        else:
+        else:   # outcome.cost: f @ f of the stacked residuals at x, bit for bit problem.cost(x)
             results[k] = _result(problem, "gauss-newton", outcome.x, outcome.status, outcome.iterations,
-                                 outcome.evaluations, elapsed, outcome.extras, cost=costs[j])
-
-
-def _stacked_costs(batch, outcomes) -> list:
-    """``problem.cost(x)`` of every finite outcome from the stacked residuals (bit for bit the
-    same sums, one vectorized evaluation instead of one per problem); ``None`` elsewhere."""
-    from .solvers.stacked import StackedData, dots
-
-    xs = np.array([np.zeros(4) if o is None else o.x for o in outcomes], dtype=float)
-    ok = np.array([o is not None for o in outcomes]) & np.all(np.isfinite(xs), axis=1)
-    costs: list = [None] * len(batch)
-    if ok.any():
-        index = np.flatnonzero(ok)
-        for j, value in zip(index, dots(StackedData(batch).residuals_and_jacobian(index, xs[ok])[0])):
-            costs[j] = float(value)
-    return costs
+                                 outcome.evaluations, elapsed, outcome.extras, cost=outcome.cost)

@@ -99,7 +99,8 @@ class BoundFunctional:
     def value(self, x) -> float:
         u = self.affine(x)
         if self.kind == "norm":
-            return float(math.hypot(u[0], u[1]))
+            a, b = float(u[0]), float(u[1])
+            return math.sqrt(a * a + b * b)   # as the stacked solve_batch computes it, bit for bit
         if self.kind == "linear":
             return float(u[0])
         return self.center + _relative_angle(u, self.center)
@@ -393,7 +394,10 @@ class Bound:
 
     def violation(self, x) -> float:
         """``max(0, lower - q, q - upper)`` in the functional's unit (NaN if q is not finite)."""
-        q = self.value(x)
+        return self.violation_of(self.value(x))
+
+    def violation_of(self, q: float) -> float:
+        """:meth:`violation` where the functional's value is ``q``."""
         if not math.isfinite(q):
             return math.nan
         return max(0.0, self.lower - q, q - self.upper)

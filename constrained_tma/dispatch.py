@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -55,7 +56,7 @@ def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
                        {"detail": f"{type(exc).__name__}: {exc}"})
     elapsed = time.perf_counter() - tic
     return _result(problem, solver, outcome.x, outcome.status, outcome.iterations, outcome.evaluations,
-                   elapsed, outcome.extras)
+                   elapsed, outcome.extras, cost=outcome.cost)
 
 
 def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras, cost=None) -> Result:
@@ -64,8 +65,9 @@ def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras
     (violations over each constraint's scale; else INFEASIBLE) and have finite x and cost
     (else NUMERICAL_ERROR); an estimate that ran away (:func:`diverged`) is DIVERGED whatever
     the solver reported. ``extras["violations"]`` gives each constraint's own, in its unit.
-    ``cost``: ``problem.cost(x)`` when the caller has computed it from the Problem already
-    (``solve_batch``, from its stacked residuals, bit for bit the same number)."""
+    ``cost``: ``problem.cost(x)`` when the solver has computed it from the Problem already
+    (``Outcome.cost``: gauss-newton, from the residuals at its last iterate, and ``solve_batch``
+    from its stacked ones, bit for bit the same number); only used where x is finite."""
     x = np.array(x, dtype=float)
     extras = dict(extras)
     if np.all(np.isfinite(x)):
@@ -91,7 +93,8 @@ def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras
 
 
 def _range(problem: Problem, x) -> float:
-    return float(np.hypot(*(np.asarray(x[:2], dtype=float) - problem.sensors[0, 1])))
+    east, north = problem.sensors[0, 1].tolist()
+    return math.hypot(float(x[0]) - east, float(x[1]) - north)
 
 
 def diverged(problem: Problem, x) -> bool:

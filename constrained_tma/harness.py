@@ -27,7 +27,10 @@ run share its draws (scaled by the level), so levels compare like with like.
 Realizations are grouped into batches (several per batch, so per-task overhead stays small);
 an executor runs the batches and the store writes each finished batch as one part, so a
 sweep is resumable and an interrupt loses at most the batches in flight (see
-:mod:`constrained_tma.storage` for the layout).
+:mod:`constrained_tma.storage` for the layout). Within a batch the gauss-newton tasks of all its
+realizations are solved by one :func:`~constrained_tma.batch.solve_batch` call (one vectorized
+iteration; the same Result per task as ``solve``, bit for bit, except ``solve_time``, which is
+the batch's time per problem); the other solvers' tasks one at a time.
 """
 
 from __future__ import annotations
@@ -41,9 +44,10 @@ import numpy as np
 import pandas as pd
 
 from . import solvers as registry
+from .batch import solve_batch
 from .dispatch import solve
 from .executors import Executor, SerialExecutor
-from .metrics import PARAMETERS, errors, is_mirror, polar_state
+from .metrics import PARAMETERS, is_mirror, known_side_state, polar_errors, polar_state
 from .result import Result, Status
 from .scenario import Case, Scenario, load_scenario
 from .storage import KEY, TABLE_VERSION, TableStore, to_frame
@@ -57,6 +61,8 @@ __all__ = ["Batch", "Realization", "batch_size", "check_solvers", "coarsen", "de
 MAX_BATCH = 16
 BATCHES_PER_WORKER = 4
 _NAN4 = np.full(4, np.nan)
+# Solvers whose tasks of a batch are solved by one solve_batch call (a vectorized iteration).
+BATCHED = ("gauss-newton",)
 # Parameters that depend on the reference time; the table has them at t = 0 and at the end.
 END_PARAMETERS = ("range", "bearing")
 
@@ -174,8 +180,11 @@ def _geometry_columns(x, truth, problem) -> dict:
     est = polar_state(x, problem) if have_x else nan
     true = polar_state(truth, problem) if have_truth else nan
     true_end = polar_state(truth, problem, at=end) if have_truth else nan
-    err = errors(x, truth, problem) if have_x and have_truth else nan
-    err_end = errors(x, truth, problem, at=end) if have_x and have_truth else nan
+    err = err_end = nan
+    if have_x and have_truth:   # metrics.errors(x, truth, problem, at=...) from the polar states above
+        side_x = known_side_state(x, problem)
+        err = polar_errors(est if side_x is x else polar_state(side_x, problem), true)
+        err_end = polar_errors(polar_state(side_x, problem, at=end), true_end)
     return {**_state("x", x), **_state("true", truth),
             **{f"est_{p}": est[p] for p in PARAMETERS}, **{f"true_{p}": true[p] for p in PARAMETERS},
             **{f"err_{p}": err[p] for p in PARAMETERS},
@@ -251,25 +260,58 @@ def solve_realization(scenario: Scenario, point: Realization, options: dict | No
     ``seed`` defaults to the scenario's sweep seed. A failure (of the realization or of a
     solver, raising or not) becomes a row with ``success == False`` and its message.
     """
-    options = options or {}
-    seed = scenario.sweep["seed"] if seed is None else seed
-    try:
-        case = scenario.realize(point.frequency, point.amplitude, seed=realization_seed(seed, point.run),
-                                delay_std_s=_noise_level(scenario, point), turn_deg=_turn(scenario, point))
-    except Exception as exc:  # every task of this point records why, and the sweep goes on
-        message = f"realization failed: {type(exc).__name__}: {exc}"
-        return [_row(scenario, point, seed, mode, solver, None, None, message) for mode, solver in point.tasks]
-    rows = []
-    for mode, solver in point.tasks:
-        result, message = _solve_task(case.modes[mode], solver, options.get(solver, {}))
-        rows.append(_row(scenario, point, seed, mode, solver, case, result, message))
-    return rows
+    return _solve_points(scenario, [point], options or {}, seed)
 
 
 def run_batch(batch: Batch) -> list[dict]:
-    """The rows of every realization in ``batch`` (what an executor runs in a worker)."""
-    return [row for point in batch.realizations
-            for row in solve_realization(batch.scenario, point, batch.options)]
+    """The rows of every realization in ``batch`` (what an executor runs in a worker), in
+    realization order and, within one, in task order."""
+    return _solve_points(batch.scenario, batch.realizations, batch.options)
+
+
+def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = None) -> list[dict]:
+    """Realize each point and solve its tasks. The tasks of :data:`BATCHED` solvers are solved
+    together, all points at once, by :func:`~constrained_tma.batch.solve_batch` (for
+    gauss-newton one vectorized iteration: per problem the Result of ``solve``, the batch's time
+    per problem as ``solve_time``); every other task by :func:`solve`."""
+    seed = scenario.sweep["seed"] if seed is None else seed
+    cases, failures = [], {}
+    for k, point in enumerate(points):
+        try:
+            cases.append(scenario.realize(point.frequency, point.amplitude, seed=realization_seed(seed, point.run),
+                                          delay_std_s=_noise_level(scenario, point), turn_deg=_turn(scenario, point)))
+        except Exception as exc:  # every task of this point records why, and the sweep goes on
+            cases.append(None)
+            failures[k] = f"realization failed: {type(exc).__name__}: {exc}"
+    solved = {}
+    for solver in BATCHED:
+        at = [(k, mode) for k, (point, case) in enumerate(zip(points, cases)) if case is not None
+              for mode, name in point.tasks if name == solver]
+        if at:
+            problems = [cases[k].modes[mode] for k, mode in at]
+            solved.update(zip(((k, mode, solver) for k, mode in at), _solve_tasks(problems, solver,
+                                                                                 options.get(solver, {}))))
+    rows = []
+    for k, (point, case) in enumerate(zip(points, cases)):
+        for mode, solver in point.tasks:
+            if case is None:
+                result, message = None, failures[k]
+            elif (k, mode, solver) in solved:
+                result, message = solved[(k, mode, solver)]
+            else:
+                result, message = _solve_task(case.modes[mode], solver, options.get(solver, {}))
+            rows.append(_row(scenario, point, seed, mode, solver, case, result, message))
+    return rows
+
+
+def _solve_tasks(problems, solver: str, options: dict) -> list[tuple[Result | None, str]]:
+    """(result, message) of each problem by one :func:`solve_batch` call; never raises. A batch
+    the front door refuses (one Problem the solver cannot take) is solved task by task, so that
+    each refusal is recorded against its own task only."""
+    try:
+        return [(result, "") for result in solve_batch(problems, solver, **options)]
+    except Exception:  # noqa: BLE001 -- each task then records its own refusal or failure
+        return [_solve_task(problem, solver, options) for problem in problems]
 
 
 # -- solvers --------------------------------------------------------------------------------

@@ -5,10 +5,19 @@ from __future__ import annotations
 import numpy as np
 
 
+def distance(dx, dy) -> np.ndarray:
+    """``sqrt(dx^2 + dy^2)`` elementwise: every sensor-to-contact range of the package (the
+    simulated delays, the residuals, their Jacobian, the stacked residuals of ``solve_batch``) is
+    this expression, so they agree bit for bit. Not ``np.hypot``: within an ulp of it at these
+    scales (it overflows only beyond 1e154 L) and 2-3 times cheaper, which the residuals, the
+    inner loop of every solver, feel."""
+    return np.sqrt(dx * dx + dy * dy)
+
+
 def ranges(sensors, positions) -> np.ndarray:
     """Ray-path ranges ``R_i = |r(t) - a_i(t)|``; sensors (N, 3, 2), positions (N, 2) -> (N, 3)."""
     offsets = np.asarray(positions, dtype=float)[:, None, :] - np.asarray(sensors, dtype=float)
-    return np.hypot(offsets[..., 0], offsets[..., 1])
+    return distance(offsets[..., 0], offsets[..., 1])
 
 
 def delays(sensors, positions, sound_speed: float) -> np.ndarray:

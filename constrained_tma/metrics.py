@@ -70,7 +70,12 @@ def errors(x, truth, problem: Problem, at: float = 0.0, known_side: bool = True)
     mirror estimate is reflected back first (module docstring)."""
     if known_side:
         x = known_side_state(x, problem)
-    est, true = polar_state(x, problem, at), polar_state(truth, problem, at)
+    return polar_errors(polar_state(x, problem, at), polar_state(truth, problem, at))
+
+
+def polar_errors(est: dict, true: dict) -> dict[str, float]:
+    """Signed errors between two :func:`polar_state` dicts, estimate minus truth (angles wrapped
+    to (-180, 180]): what :func:`errors` returns, for callers that have the polar states."""
     return {
         "range": est["range"] - true["range"],
         "bearing": wrap_deg(est["bearing"] - true["bearing"]),

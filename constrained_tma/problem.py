@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -10,7 +11,7 @@ import numpy as np
 from .constraints import Bound, Constraint, speed as speed_functional
 from .geometry import array_frame
 from .initializer import initial_state
-from .measurement import delays as model_delays
+from .measurement import delays as model_delays, distance
 
 STATE_SIZE = 4
 
@@ -181,7 +182,8 @@ class Problem:
         if not self._bounds:
             return 0.0
         violations = self.violations(x) if violations is None else violations
-        return float(np.max(violations / self._scales))
+        ratios = [v / s for v, s in zip(np.asarray(violations, dtype=float).tolist(), self._scales.tolist())]
+        return math.nan if any(r != r for r in ratios) else max(ratios)   # NaN propagates, as np.max
 
     def sample_index(self, t, what: str = "t") -> int:
         """Index k of the sample time ``t_k = t`` (s, to 1e-9 of the window); ``ValueError``
@@ -218,7 +220,7 @@ class Problem:
         Jacobian is ``-d tau / d x / sigma``, shape (2N, 4).
         """
         offsets = self.contact_positions(x)[:, None, :] - self.sensors
-        dist = np.hypot(offsets[..., 0], offsets[..., 1])
+        dist = distance(offsets[..., 0], offsets[..., 1])
         with np.errstate(invalid="ignore", divide="ignore"):  # a contact on a sensor: NaN, caught by solvers
             rho = offsets / dist[..., None]
         f = ((self.delays - np.diff(dist, axis=1) / self.sound_speed) / self.sigma).ravel()

@@ -20,6 +20,9 @@ class Outcome:
     iterations: int
     evaluations: int
     extras: dict = field(default_factory=dict)
+    # ``problem.cost(x)`` when the solver has it from the Problem's own residuals at x (bit for
+    # bit the same number), so the front door need not evaluate them again; None otherwise.
+    cost: float | None = None
 
 
 class Solver:
@@ -29,6 +32,9 @@ class Solver:
     ``max_iterations``) and implement :meth:`run`. :meth:`check` refuses a Problem the solver
     cannot honour with a ``ValueError`` before any work is done. The front door validates
     option names, resolves ``x0``, times the run and turns exceptions into failed Results.
+    ``solve_batch`` calls :meth:`check` on the first Problem of a batch and
+    :meth:`check_problem` on the others: a solver whose option checks do not depend on the
+    Problem leaves them out there.
     """
 
     name: ClassVar[str]
@@ -36,6 +42,11 @@ class Solver:
 
     def check(self, problem: Problem, options: dict[str, Any]) -> None:
         """Raise ``ValueError`` if this solver cannot honour ``problem`` with ``options``."""
+
+    def check_problem(self, problem: Problem, options: dict[str, Any]) -> None:
+        """The checks of one more Problem of a batch whose first Problem passed :meth:`check`
+        with these ``options``; by default :meth:`check` itself."""
+        self.check(problem, options)
 
     def run(self, problem: Problem, x0: np.ndarray, options: dict[str, Any]) -> Outcome:
         raise NotImplementedError

@@ -172,6 +172,9 @@ class GaussNewton(Solver):
         for key in ("curvature", "second_order_correction"):
             if not isinstance(options[key], bool):
                 raise ValueError(f"gauss-newton: {key} must be true or false, got {options[key]!r}")
+        self.check_problem(problem, options)
+
+    def check_problem(self, problem, options) -> None:
         for bound in problem.bounds:
             if not all(callable(getattr(bound.q, m, None)) for m in ("value", "gradient")):
                 raise ValueError(f"gauss-newton: constraint {bound.label!r} needs value and gradient callables")
@@ -193,14 +196,20 @@ class _Iteration:
         self.halvings = self.corrections = self.curvature_rows = 0
 
     # -- the augmented system ----------------------------------------------------------------
-    def slack_rows(self, x, f):
-        """Rows present at x: (indices, slacks b, Jacobian rows sqrt(lambda) k grad q, gradients).
+    def values(self, x, known=None) -> list[float]:
+        """``q_i(x)`` of every constraint; ``known``: some of them already (None elsewhere)."""
+        if known is None:
+            return [bound.value(x) for bound in self.bounds]
+        return [bound.value(x) if q is None else q for bound, q in zip(self.bounds, known)]
+
+    def slack_rows(self, x, f, values):
+        """Rows present at x (``values``: every q_i there): (indices, slacks b, Jacobian rows
+        sqrt(lambda) k grad q, gradients).
 
         Starts lambda_i at the first violation (see "Lambda schedule")."""
         index, slacks, rows, grads = [], [], [], []
         data_cost = None
-        for i, bound in enumerate(self.bounds):
-            q = bound.value(x)
+        for i, (bound, q) in enumerate(zip(self.bounds, values)):
             b, k = self.slack(q, bound.lower, bound.upper)
             violated = b < 0.0 if self.options["slack"] == "paper" else b != 0.0
             if not violated:
@@ -211,31 +220,38 @@ class _Iteration:
             if self.lam[i] == 0.0:
                 data_cost = float(f @ f) if data_cost is None else data_cost
                 size = b if self.options["slack"] == "paper" else max(abs(b), 1e-3 * bound.scale)
-                self.lam[i] = self.lam0[i] = self.options["lambda_init"] * max(data_cost, 1.0) / size**2
+                self.lam[i] = self.lam0[i] = self.options["lambda_init"] * max(data_cost, 1.0) / (size * size)
             index.append(i)
             slacks.append(b)
             rows.append(np.sqrt(self.lam[i]) * k * grad)
             grads.append(grad)
         return index, np.array(slacks), np.array(rows).reshape(-1, 4), np.array(grads).reshape(-1, 4)
 
-    def penalty(self, x) -> float:
-        """``sum_i lambda_i min(b_i, 0)^2`` (paper) or ``sum_i lambda_i b_i^2`` (single root)."""
+    def penalty(self, x, values=None) -> tuple[float, list]:
+        """``sum_i lambda_i min(b_i, 0)^2`` (paper) or ``sum_i lambda_i b_i^2`` (single root),
+        and the values q_i it took (None for the constraints without a lambda yet); ``values``:
+        every q_i at x, if known."""
         total = 0.0
+        known = [None] * len(self.bounds) if values is None else values
         if not self.lam.any():   # no constraint violated yet (or none at all)
-            return total
+            return total, known
+        if values is None:
+            known = list(known)
         for i in np.flatnonzero(self.lam):
             bound = self.bounds[i]
-            b, _ = self.slack(bound.value(x), bound.lower, bound.upper)
-            total += self.lam[i] * (min(b, 0.0) if self.options["slack"] == "paper" else b) ** 2
-        return total
+            if values is None:
+                known[i] = bound.value(x)
+            b, _ = self.slack(known[i], bound.lower, bound.upper)
+            t = min(b, 0.0) if self.options["slack"] == "paper" else b
+            total += self.lam[i] * (t * t)
+        return total, known
 
-    def curvature(self, x, f, jac, index, grads) -> np.ndarray | None:
+    def curvature(self, x, f, jac, index, grads, values) -> np.ndarray | None:
         """Rows ``C`` with ``C^T C`` the PSD part of ``(1/2) sum_i mu_i Hess q_i`` (module docstring)."""
         mu = -lstsq(grads.T, 2.0 * (jac.T @ f))
         total = np.zeros((4, 4))
         for i, mu_i in zip(index, mu):
-            bound = self.bounds[i]
-            q = bound.value(x)
+            bound, q = self.bounds[i], values[i]
             if not bound.is_equality and (mu_i > 0.0) != (q > bound.upper):
                 continue  # the data do not pull against the violated side
             hessian = getattr(bound.q, "hessian", None)
@@ -257,9 +273,9 @@ class _Iteration:
             return None
         return np.sqrt(weights[keep])[:, None] * vectors[:, keep].T
 
-    def correct(self, x, trial, index, grads):
+    def correct(self, x, trial, index, grads, values):
         """Second-order correction: move the trial point onto the rows' linearized values."""
-        targets = np.array([self.bounds[i].value(x) for i in index]) + grads @ (trial - x)
+        targets = np.array([values[i] for i in index]) + grads @ (trial - x)
         now = np.array([self.bounds[i].value(trial) for i in index])
         at_trial = np.array([self.bounds[i].q.gradient(trial) for i in index], dtype=float)
         if not (np.isfinite(at_trial).all() and np.isfinite(now).all()):
@@ -272,10 +288,10 @@ class _Iteration:
         return trial + shift
 
     # -- the loop ---------------------------------------------------------------------------
-    def feasible(self, x) -> bool:
-        """Every constraint realized to ``feas_rtol`` of its scale."""
+    def feasible(self, values) -> bool:
+        """Every constraint realized to ``feas_rtol`` of its scale (``values``: the q_i)."""
         tol = self.options["feas_rtol"]
-        return all(b.violation(x) <= tol * b.scale for b in self.bounds)
+        return all(b.violation_of(q) <= tol * b.scale for b, q in zip(self.bounds, values))
 
     def run(self, x0) -> Outcome:
         problem, options = self.problem, self.options
@@ -283,7 +299,8 @@ class _Iteration:
         f, jac = problem.residuals_and_jacobian(x)
         evaluations, iterations = 1, 0
         status, detail = Status.MAX_ITERATIONS, ""
-        feasible = self.feasible(x)
+        values = self.values(x)     # q_i at x, kept with x (each functional once per point)
+        feasible = self.feasible(values)
 
         while iterations < options["max_iterations"]:
             data_cost = float(f @ f)
@@ -293,10 +310,10 @@ class _Iteration:
                     and not (np.isfinite(f).all() and np.isfinite(jac).all()):
                 status, detail = Status.NUMERICAL_ERROR, "non-finite residuals or Jacobian"
                 break
-            index, slacks, rows, grads = self.slack_rows(x, f) if self.bounds else ([], None, None, None)
+            index, slacks, rows, grads = self.slack_rows(x, f, values) if self.bounds else ([], None, None, None)
             extra = None
             if index and options["curvature"]:
-                extra = self.curvature(x, f, jac, index, grads)
+                extra = self.curvature(x, f, jac, index, grads, values)
                 self.curvature_rows += int(extra is not None)
             # [system | rhs], rows ordered by weight: slack rows, data rows, curvature rows
             k, data = len(index), jac.shape[0]
@@ -309,7 +326,7 @@ class _Iteration:
                 if not (np.isfinite(aug[:k]).all() and np.isfinite(aug[k + data:]).all()):  # f, J: checked above
                     status, detail = Status.NUMERICAL_ERROR, "non-finite constraint rows"
                     break
-            merit = data_cost + self.penalty(x)
+            merit = data_cost + self.penalty(x, values)[0]
 
             factor = householder_r(aug)
             if not factor.diagonal()[:4].all():
@@ -329,10 +346,11 @@ class _Iteration:
             for _ in range(options["max_halvings"] + 1):
                 trial = x + z * step
                 if correct:
-                    trial = self.correct(x, trial, index, grads)
+                    trial = self.correct(x, trial, index, grads, values)
                 f_trial, jac_trial = problem.residuals_and_jacobian(trial)
                 evaluations += 1
-                merit_trial = float(f_trial @ f_trial) + self.penalty(trial)
+                penalty, known = self.penalty(trial)
+                merit_trial = float(f_trial @ f_trial) + penalty
                 if np.isfinite(merit_trial) and merit_trial < merit:
                     accepted = True
                     break
@@ -351,9 +369,10 @@ class _Iteration:
             change = (merit - merit_trial) / merit if merit > 0 else 0.0
             step_norm = _norm(trial - x)
             x, f, jac = trial, f_trial, jac_trial
-            feasible = self.feasible(x)
+            values = self.values(x, known)
+            feasible = self.feasible(values)
             if not feasible:
-                if self.grow(x):
+                if self.grow(values):
                     status, detail = Status.INFEASIBLE, "lambda reached its cap"
                     break
                 continue
@@ -363,14 +382,14 @@ class _Iteration:
                 break
 
         return Outcome(x=x, status=status, iterations=iterations, evaluations=evaluations,
-                       extras=self.extras(x, detail))
+                       extras=self.extras(x, detail), cost=float(f @ f))   # f: the residuals at x
 
-    def grow(self, x) -> bool:
-        """Grow lambda_i of every constraint still violated beyond ``feas_rtol``; True when one
-        violated constraint's lambda is already at its cap."""
+    def grow(self, values) -> bool:
+        """Grow lambda_i of every constraint still violated beyond ``feas_rtol`` (``values``: the
+        q_i at the iterate); True when one violated constraint's lambda is already at its cap."""
         capped = False
-        for i, bound in enumerate(self.bounds):
-            if self.lam[i] == 0.0 or bound.violation(x) <= self.options["feas_rtol"] * bound.scale:
+        for i, (bound, q) in enumerate(zip(self.bounds, values)):
+            if self.lam[i] == 0.0 or bound.violation_of(q) <= self.options["feas_rtol"] * bound.scale:
                 continue
             cap = self.lam0[i] * self.options["lambda_cap"]
             if self.lam[i] >= cap:

@@ -39,9 +39,8 @@ Masks
 Done one problem at a time, inside the vectorized iteration
     The triangular solve: LAPACK ``trtrs`` (``gauss_newton_linalg.back_substitution``, about 1.5 us),
     whose OpenBLAS kernel (fused multiply-adds, inverted diagonal) no NumPy expression
-    reproduces bit for bit. And the scalar ``math`` functions of the functionals
-    (``math.hypot``, ``math.atan2``) and Python's ``t ** 2`` (C ``pow``), which differ from
-    NumPy's in the last bit now and then, element by element.
+    reproduces bit for bit. And ``math.atan2`` of the angle functionals, which differs from
+    NumPy's ``arctan2`` in the last bit now and then, element by element.
 
 Failures
     The scalar loop's numerical failures stop a problem with the same status and detail:
@@ -123,6 +122,7 @@ class _BatchIteration:
         self.status = [Status.MAX_ITERATIONS] * size
         self.detail = [""] * size
         self.x = np.zeros((size, 4))
+        self.cost = np.full(size, np.nan)   # f @ f at the final x (the scalar loop's Outcome.cost)
 
     # -- per-problem state over the batch ---------------------------------------------------
     def slack(self, i, idx, q):
@@ -190,10 +190,12 @@ class _BatchIteration:
         return out
 
     # -- the loop ---------------------------------------------------------------------------
-    def stop(self, idx, x, status, detail="") -> None:
-        """Problems idx stop at x with this status (the scalar loop's ``break``)."""
-        for j, k in enumerate(idx.tolist()):
-            self.x[k], self.status[k], self.detail[k] = x[j], status, detail
+    def stop(self, idx, x, cost, status, detail="") -> None:
+        """Problems idx stop at x, where ``f @ f`` is ``cost``, with this status (the scalar
+        loop's ``break``)."""
+        self.x[idx], self.cost[idx] = x, cost
+        for k in idx.tolist():
+            self.status[k], self.detail[k] = status, detail
 
     def run(self, x0) -> list[Outcome | None]:
         """``_Iteration.run`` for every problem from its start."""
@@ -208,7 +210,8 @@ class _BatchIteration:
             # Each stage keeps the problems that go on (`keep`) and stops the others.
             data_cost = dots(f)
             finite = _all_finite(f, jac, data_cost)
-            self.stop(idx[~finite], x[~finite], Status.NUMERICAL_ERROR, "non-finite residuals or Jacobian")
+            self.stop(idx[~finite], x[~finite], data_cost[~finite], Status.NUMERICAL_ERROR,
+                      "non-finite residuals or Jacobian")
             idx, x, f, jac, feasible, data_cost = _keep(finite, idx, x, f, jac, feasible, data_cost)
             if not idx.size:
                 break
@@ -219,12 +222,13 @@ class _BatchIteration:
                 pattern |= present.astype(int) << i
             step, projected, failed = self.steps(idx, x, f, jac, rows, pattern)
             for code, detail in enumerate(FAILURES, start=1):
-                self.stop(idx[failed == code], x[failed == code], Status.NUMERICAL_ERROR, detail)
+                self.stop(idx[failed == code], x[failed == code], data_cost[failed == code], Status.NUMERICAL_ERROR,
+                          detail)
             predicted = dots(projected)
             stationary = feasible & (predicted <= opts["rtol"] * merit)
             keep = failed == 0
-            idx, x, step, merit, pattern, feasible, stationary = _keep(keep, idx, x, step, merit, pattern, feasible,
-                                                                       stationary)
+            idx, x, step, merit, pattern, feasible, stationary, data_cost = _keep(
+                keep, idx, x, step, merit, pattern, feasible, stationary, data_cost)
             rows = [_keep(keep, *row) for row in rows]
             if not idx.size:
                 break
@@ -233,9 +237,10 @@ class _BatchIteration:
             lost = ~accepted
             round_off = np.sqrt(dots(step)) <= ROUND_OFF_STEP * (1.0 + np.sqrt(dots(x)))
             settled = lost & (stationary | (feasible & round_off))
-            self.stop(idx[settled], x[settled], Status.SUCCESS)
+            self.stop(idx[settled], x[settled], data_cost[settled], Status.SUCCESS)
             stalled = lost & ~settled
-            self.stop(idx[stalled], x[stalled], Status.STALLED, f"no decrease after {opts['max_halvings']} halvings")
+            self.stop(idx[stalled], x[stalled], data_cost[stalled], Status.STALLED,
+                      f"no decrease after {opts['max_halvings']} halvings")
             idx, x, merit, trial, f, jac, merit_new, z, stationary = _keep(
                 accepted, idx, x, merit, trial, f_new, jac_new, merit_new, z, stationary)
 
@@ -244,17 +249,18 @@ class _BatchIteration:
                 change = np.where(merit > 0, (merit - merit_new) / np.where(merit > 0, merit, 1.0), 0.0)
             step_norm = np.sqrt(dots(trial - x))
             x = trial
+            cost = dots(f)
             feasible = self.feasible(idx, x)
             capped = np.zeros(idx.size, dtype=bool)
             if not np.all(feasible):
                 out = np.flatnonzero(~feasible)
                 capped[out] = self.grow(idx[out], x[out])
-            self.stop(idx[capped], x[capped], Status.INFEASIBLE, "lambda reached its cap")
+            self.stop(idx[capped], x[capped], cost[capped], Status.INFEASIBLE, "lambda reached its cap")
             done = feasible & (stationary | ((change <= opts["rtol"]) & (z == 1.0))
                                | (step_norm <= opts["xtol"] * (1.0 + np.sqrt(dots(x)))) | (merit_new == 0.0))
-            self.stop(idx[done], x[done], Status.SUCCESS)
-            limit = self.iterations[idx] >= opts["max_iterations"]
-            self.stop(idx[limit & ~done & ~capped], x[limit & ~done & ~capped], Status.MAX_ITERATIONS)
+            self.stop(idx[done], x[done], cost[done], Status.SUCCESS)
+            limit = (self.iterations[idx] >= opts["max_iterations"]) & ~done & ~capped
+            self.stop(idx[limit], x[limit], cost[limit], Status.MAX_ITERATIONS)
             keep = ~capped & ~done & ~limit
             idx, x, f, jac, feasible = _keep(keep, idx, x, f, jac, feasible)
         on_bound = self.on_bound()
@@ -321,7 +327,7 @@ class _BatchIteration:
         n = idx.size
         z = np.ones(n)
         accepted = np.zeros(n, dtype=bool)
-        out = None      # (trial, f, jac, merit) of the accepted trials, filled once one is refused
+        out = None      # (trial, f, jac, merit) of the accepted trials (the first round's arrays)
         pending = np.arange(n)
         correct = opts["second_order_correction"]
         stacked = {}    # per pattern: the constraints present, their gradients (n, k, 4) and values (n, k) at x
@@ -346,15 +352,14 @@ class _BatchIteration:
             merit_t = dots(f_t) + self.penalty(idx[pending], trial)
             with np.errstate(invalid="ignore"):
                 ok = np.isfinite(merit_t) & (merit_t < merit[pending])
-            if out is None and np.all(ok):        # every first trial accepted: nothing to gather
-                return trial, f_t, jac_t, merit_t, z, ok
-            if out is None:
-                out = (np.empty((n, 4)), np.empty((n, self.data.residual_count)),
-                       np.empty((n, self.data.residual_count, 4)), np.full(n, np.nan))   # rows of refused ones unused
-            won = pending[ok]
-            accepted[won] = True
-            for target, value in zip(out, (trial, f_t, jac_t, merit_t)):
-                target[won] = value[ok]
+            if out is None:     # the first round tried every problem, in order: its arrays hold the
+                out = (trial, f_t, jac_t, merit_t)      # accepted ones in place; later rounds fill the rest
+                accepted[ok] = True
+            else:
+                won = pending[ok]
+                accepted[won] = True
+                for target, value in zip(out, (trial, f_t, jac_t, merit_t)):
+                    target[won] = value[ok]
             pending = pending[~ok]
             z[pending] *= 0.5
             self.halvings[idx[pending]] += 1
@@ -388,4 +393,4 @@ class _BatchIteration:
         if self.detail[k]:
             extras["detail"] = self.detail[k]
         return Outcome(x=x, status=self.status[k], iterations=int(self.iterations[k]),
-                       evaluations=int(self.evaluations[k]), extras=extras)
+                       evaluations=int(self.evaluations[k]), extras=extras, cost=float(self.cost[k]))

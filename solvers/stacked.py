@@ -9,9 +9,10 @@ factorizations through NumPy's stacked LAPACK gufuncs (``qr``, ``eigh``, ``solve
 gufunc behind ``lstsq``), which run the scalar call's LAPACK routine matrix by matrix.
 
 Functions are called with ``idx`` (which problems of the stack, an index array) and their
-states ``x`` (len(idx), 4). The scalar ``math`` functions the functionals use (``math.hypot``,
-``math.atan2``) and Python's ``x ** 2`` (C ``pow``) are not always equal to their NumPy
-counterparts in the last bit, so they are applied element by element here.
+states ``x`` (len(idx), 4). The scalar ``math.atan2`` of the angle functionals is not always
+equal to NumPy's ``arctan2`` in the last bit, so it is applied element by element here; the
+norms and squares are IEEE products, sums and square roots on both sides (the scalar code
+writes ``sqrt(a*a + b*b)`` and ``t*t``, not ``hypot`` and ``t**2``), so they are vectorized.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from constrained_tma.measurement import distance
 
 DEG = 180.0 / math.pi
 
@@ -29,8 +32,9 @@ def dots(v) -> np.ndarray:
 
 
 def squares(v) -> np.ndarray:
-    """``t ** 2`` of Python floats (C ``pow``), as the scalar solver squares its slacks."""
-    return np.array([t ** 2 for t in np.asarray(v, dtype=float).tolist()], dtype=float)
+    """``t * t``, as the scalar solver squares its slacks."""
+    v = np.asarray(v, dtype=float)
+    return v * v
 
 
 class StackedData:
@@ -65,7 +69,7 @@ class StackedData:
         dy = x[:, 1, None] + times * x[:, 3, None]
         dx = dx[:, :, None] - east
         dy = dy[:, :, None] - north
-        dist = np.hypot(dx, dy)
+        dist = distance(dx, dy)
         with np.errstate(invalid="ignore", divide="ignore"):  # a contact on a sensor: NaN, caught by the loop
             np.divide(dx, dist, out=dx)                   # rho, the unit vectors toward the contact
             np.divide(dy, dist, out=dy)
@@ -106,7 +110,7 @@ class StackedBound:
         if self.kind == "linear":
             return u[:, 0].copy()
         if self.kind == "norm":
-            return np.array([math.hypot(a, b) for a, b in zip(u[:, 0].tolist(), u[:, 1].tolist())], dtype=float)
+            return np.sqrt(u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1])
         s = u[:, 0] * self.cos[idx] - u[:, 1] * self.sin[idx]
         c = u[:, 0] * self.sin[idx] + u[:, 1] * self.cos[idx]
         angle = np.array([DEG * math.atan2(a, b) for a, b in zip(s.tolist(), c.tolist())], dtype=float)

@@ -48,6 +48,10 @@ def check_batch(problems, where="", **options):
     batch = solve_batch(problems, "gauss-newton", **options)
     single = [ctma.solve(p, "gauss-newton", **options) for p in problems]
     assert_same(batch, single, where)
+    for k, (problem, b, s) in enumerate(zip(problems, batch, single)):
+        # the cost the solvers hand the front door (Outcome.cost) is the Problem's own, recomputed
+        if np.all(np.isfinite(s.x)):
+            assert b.cost == problem.cost(b.x) and s.cost == problem.cost(s.x), f"{where} problem {k}"
     return batch, single
 
 

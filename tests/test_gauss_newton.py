@@ -159,8 +159,9 @@ def test_curvature_row_of_a_speed_bound_is_the_closed_form():
     x = np.array([*case.truth[:2], 1.3 * case.truth[2], 0.9 * case.truth[3]])
     f, jac = problem.residuals_and_jacobian(x)
     iteration = _Iteration(problem, {**GaussNewton.defaults})
-    index, _, _, grads = iteration.slack_rows(x, f)
-    rows = iteration.curvature(x, f, jac, index, grads)
+    values = iteration.values(x)
+    index, _, _, grads = iteration.slack_rows(x, f, values)
+    rows = iteration.curvature(x, f, jac, index, grads, values)
     v = x[2:]
     s = float(np.hypot(*v))
     grad_s = np.array([0.0, 0.0, *(v / s)])

@@ -10,6 +10,7 @@ import constrained_tma as ctma
 from constrained_tma import harness, storage
 from constrained_tma.executors import DaskExecutor, ProcessExecutor, SerialExecutor, make_executor
 from constrained_tma.solvers import get_solver
+from constrained_tma.solvers import gauss_newton_batch
 from constrained_tma.solvers.gauss_newton import GaussNewton
 
 FREQUENCIES = [0.5, 1.0, 2.0]
@@ -196,15 +197,25 @@ def test_output_needs_a_table_suffix(tmp_path):
 
 # -- failures -------------------------------------------------------------------------------
 def test_solver_raising_inside_run_gives_failed_rows_and_the_sweep_completes(monkeypatch):
+    """The vectorized iteration raising for the bounded stack: solve_batch warns and solves
+    those problems one at a time, where the solver raises too: failed rows, the sweep goes on."""
     original = GaussNewton.run
+    original_batch = gauss_newton_batch.run
 
     def run(self, problem, x0, options):
         if problem.is_bounded:
             raise RuntimeError("boom in the bounded solve")
         return original(self, problem, x0, options)
 
+    def run_batch(problems, x0, options):
+        if problems[0].is_bounded:
+            raise RuntimeError("boom in the bounded stack")
+        return original_batch(problems, x0, options)
+
     monkeypatch.setattr(GaussNewton, "run", run)
-    table = harness.sweep(tiny(runs=1), ["gauss-newton"])
+    monkeypatch.setattr(gauss_newton_batch, "run", run_batch)
+    with pytest.warns(RuntimeWarning, match="boom in the bounded stack"):
+        table = harness.sweep(tiny(runs=1), ["gauss-newton"])
     bounded = table[table["mode"] != "unconstrained"]
     assert len(table) == len(FREQUENCIES) * 3
     assert not bounded["success"].any() and (bounded["status"] == "SOLVER_ERROR").all()
@@ -212,23 +223,44 @@ def test_solver_raising_inside_run_gives_failed_rows_and_the_sweep_completes(mon
     assert table.loc[table["mode"] == "unconstrained", "success"].all()
 
 
-def test_exception_past_the_front_door_gives_failed_rows_with_nan_estimates(monkeypatch):
-    real_solve = harness.solve
+@pytest.mark.parametrize("solver", ["gauss-newton", "sqp-box"])
+def test_exception_past_the_front_door_gives_failed_rows_with_nan_estimates(monkeypatch, solver):
+    """An exception out of ``solve`` (sqp-box: one task at a time) or out of ``solve_batch``
+    (gauss-newton: then its tasks are solved one at a time) fails only the tasks it hits."""
+    real_solve, real_batch = harness.solve, harness.solve_batch
 
     def solve(problem, solver, **options):
         if problem.speed_bounds == (0.0, 0.03):
             raise MemoryError("out of memory in the inequality solve")
         return real_solve(problem, solver, **options)
 
+    def solve_batch(problems, solver, **options):
+        if any(p.speed_bounds == (0.0, 0.03) for p in problems):
+            raise MemoryError("out of memory in the batch")
+        return real_batch(problems, solver, **options)
+
     monkeypatch.setattr(harness, "solve", solve)
-    table = harness.sweep(tiny(runs=1), ["gauss-newton"])
+    monkeypatch.setattr(harness, "solve_batch", solve_batch)
+    table = harness.sweep(tiny(runs=1), [solver])
     failed = table[table["mode"] == "inequality"]
     assert len(table) == len(FREQUENCIES) * 3 and not failed["success"].any()
-    assert failed["message"].str.startswith("MemoryError: out of memory").all()
+    assert failed["message"].str.startswith("MemoryError: out of memory in the inequality").all()
     assert failed[["x_rx", "est_range", "err_range", "cost"]].isna().all().all()
     assert failed["true_range"].notna().all()
     others = table[table["mode"] != "inequality"]
     assert (others["status"] != "SOLVER_ERROR").all() and others[["x_rx", "cost"]].notna().all().all()
+
+
+def test_batched_tasks_give_the_rows_of_one_task_at_a_time(monkeypatch):
+    """gauss-newton through solve_batch (the default) against the same sweep with the batch
+    turned off (every task by solve): equal tables but for solve_time."""
+    scenario = tiny(runs=2)
+    batched = harness.sweep(scenario, ["gauss-newton", "sqp-box"])
+    monkeypatch.setattr(harness, "BATCHED", ())
+    single = harness.sweep(scenario, ["gauss-newton", "sqp-box"])
+    columns = [c for c in batched.columns if c != "solve_time"]
+    pd.testing.assert_frame_equal(batched[columns], single[columns])
+    assert (batched["solver"] == "gauss-newton").sum() == len(FREQUENCIES) * 3 * 2
 
 
 # -- helpers --------------------------------------------------------------------------------
