@@ -24,8 +24,10 @@ Jacobian for the unconstrained mode, SLSQP in whitened variables with the speed 
 for the equality; each row with the largest relative cost gap to the baseline's optimum. Then
 the Monte Carlo throughput of ``solve_batch`` at B = 100, 1,000 and 10,000 fig8 problems (a mix
 of the unconstrained and equality modes, :mod:`bench_batch`) against ``solve`` one at a time in
-the same run and against the issue's 1,200 problems/s. ``ctma reproduce``'s time is
-``benchmarks/bench_reproduce.py``'s (a minute or more).
+the same run and against the issue's 1,200 problems/s, how its time grows with B (the exponent
+of a log-log fit) and with the samples N (:func:`bench_batch.growth_with_n`); and the wall time
+of ``ctma reproduce`` as a user runs it (``--no-reproduce`` skips it; its phases:
+``benchmarks/bench_reproduce.py``).
 """
 
 from __future__ import annotations
@@ -206,14 +208,35 @@ def throughput_table(sizes, loop_count):
           f"equality alternating; CPU time, fastest of {bench_batch.REPEATS}")
     print(f"one at a time: {loop_rate:.0f} problems/s ({loop_count} problems)")
     print(f"{'B':>7}{'batch p/s':>11}{'vs loop':>9}{'vs 1,200':>10}{'us/problem':>12}{'equal to solve':>16}")
+    times = []
     for size in sizes:
         batch, batch_time = bench_batch.timed(lambda: ctma.solve_batch(mixed[:size]))
+        times.append(batch_time)
         checked = min(size, loop_count)
         equal = sum(bench_batch.same(b, s) for b, s in zip(batch[:checked], loop[:checked]))
         rate = size / batch_time
         print(f"{size:>7}{rate:>11.0f}{rate / loop_rate:>9.1f}{rate / ISSUE_THROUGHPUT:>10.1f}"
               f"{batch_time / size * 1e6:>12.0f}{f'{equal}/{checked}':>16}")
-    print("(growth with B and with N: python benchmarks/bench_batch.py)")
+    if len(sizes) > 1:
+        power = np.polyfit(np.log(sizes), np.log(times), 1)[0]
+        print(f"growth with B: time ~ B^p, p = {power:.2f} (log-log least squares; 1: linear)")
+    bench_batch.growth_with_n([50, 100, 200], 1000)
+
+
+def reproduce_time() -> None:
+    """Wall time of ``ctma reproduce --out <scratch>`` (the README's main job) as a user runs it."""
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as scratch:
+        tic = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "constrained_tma", "reproduce", "--out", f"{scratch}/results",
+                               "--quiet"], capture_output=True, text=True)
+        seconds = time.perf_counter() - tic
+    state = "ok" if done.returncode == 0 else f"exit {done.returncode}: {done.stderr.strip()[-300:]}"
+    print(f"\nctma reproduce (every built-in scenario, every installed solver): {seconds:.1f} s wall, goal 45 s, "
+          f"{'met' if seconds <= 45 else 'not met'} ({state}; phases: python benchmarks/bench_reproduce.py)")
 
 
 def main(argv=None) -> None:
@@ -223,6 +246,7 @@ def main(argv=None) -> None:
     parser.add_argument("--goals", action="store_true", help="only the goals of issue 11")
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000], help="solve_batch sizes B")
     parser.add_argument("--loop", type=int, default=600, help="problems solved one at a time for the throughput")
+    parser.add_argument("--no-reproduce", action="store_true", help="skip timing ctma reproduce (about a minute)")
     args = parser.parse_args(argv)
     solvers = args.solvers or ctma.available_solvers()
     scenario = ctma.load_scenario("fig6")
@@ -234,6 +258,8 @@ def main(argv=None) -> None:
     goal_table(cases, args.repeats, solvers)
     if "gauss-newton" in solvers:
         throughput_table(sorted(args.sizes), args.loop)
+    if not args.no_reproduce:
+        reproduce_time()
     if args.goals:
         return
     print()

@@ -223,8 +223,9 @@ class Problem:
         dist = distance(offsets[..., 0], offsets[..., 1])
         with np.errstate(invalid="ignore", divide="ignore"):  # a contact on a sensor: NaN, caught by solvers
             rho = offsets / dist[..., None]
-        f = ((self.delays - np.diff(dist, axis=1) / self.sound_speed) / self.sigma).ravel()
-        d_r = -np.diff(rho, axis=1) / (self.sound_speed * self.sigma)  # (N, 2, 2)
+        # differences by slicing, not np.diff (the same numbers without its wrapper); -(a - b) = b - a exactly
+        f = ((self.delays - (dist[:, 1:] - dist[:, :-1]) / self.sound_speed) / self.sigma).ravel()
+        d_r = (rho[:, :-1] - rho[:, 1:]) / (self.sound_speed * self.sigma)  # (N, 2, 2)
         jac = np.concatenate([d_r, d_r * self.times[:, None, None]], axis=2)
         return f, jac.reshape(-1, STATE_SIZE)
 

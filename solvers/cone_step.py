@@ -16,6 +16,11 @@ data cvxpy builds itself, a cross-check of the hand-built data (there the cones 
 functional's unit, a check of the native division).
 
 A cone's multiplier is ``z_0 / R_j`` of its block, per unit of the functional.
+
+Clarabel's data are filled into one array per step (:meth:`ConeStep.native_data`), not stacked
+from lifted blocks; tried and left: ``max_threads=1``, ``presolve_enable=False`` and
+``chordal_decomposition_enable=False`` give the same steps at the same 55 us, and a duck-typed
+CSC object instead of ``scipy.sparse`` makes Clarabel's setup slower (24 against 14 us).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ import numpy as np
 from scipy import sparse
 
 from .linalg4 import qr4
-from .qp_steps import StepProblem, Step, failed, finite_step, first_solved
+from .step_problem import Step, StepProblem, failed, finite_step, first_solved
 
 # Stopping tolerances of the cone step's Clarabel solves, native and through cvxpy alike: tight
 # first (an interior point stops ~tol * cond away from the solution of an inactive bound), and
@@ -38,6 +43,7 @@ CLARABEL_TOLERANCES = (1e-12, 1e-10, 1e-8)
 _INFEASIBLE = ("PrimalInfeasible", "AlmostPrimalInfeasible")
 _MINUS_EYE = -np.eye(4)                          # t = R w + Q^T r: the zero cone's t columns
 _BOX = np.vstack([np.eye(4), -np.eye(4)])        # |w_i| <= Delta as nonnegative-cone rows
+_TRIL = ~np.triu(np.ones((4, 4), dtype=bool))    # below the diagonal of a 4 x 4
 
 
 def cone_block(cone, columns: int = 4, slack: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -129,31 +135,60 @@ class ConeStep:
         solve = self.solve_native if self.via == "native" else self.solve_cvxpy
         return first_solved(lambda rung: solve(sub, rung), len(self.options))
 
-    def native_blocks(self, sub: StepProblem):
-        """Clarabel's ``(cone, rows, rhs)`` blocks over ``[w, t]`` (the module docstring) and the
-        sizes needed to read the duals: ``(blocks, rows, zero_size, nonneg_size)``."""
+    def native_data(self, sub: StepProblem):
+        """Clarabel's ``A`` (CSC), ``b`` and cones over ``[w, t]`` (the module docstring) and the
+        sizes needed to read the duals: ``(matrix, rhs, cones, rows, zero_size, nonneg_size)``.
+
+        ``A`` is filled in one dense array, block by block, and converted once (:func:`csc_of`):
+        the same numbers, hence the same CSC arrays, as stacking each block's rows lifted to the
+        8 columns (``tests/test_sqp.py`` checks it). With the triangle's QR skipped (the
+        identity) it took the whole step from 145-153 to 119-126 us (the fastest of 7 over the
+        steps sqp-soc takes on every other frequency of fig6 and fig8, equality and inequality;
+        Clarabel's own setup and solve are 55 us of it, and no setting changes that)."""
         import clarabel
 
-        factor, projected = qr4(np.array(sub.jac, dtype=float))
-        factor, projected = projected, factor.T @ sub.res  # R (4, 4) and Q^T r
+        jac = sub.jac
+        if jac.shape == (4, 4) and not jac[_TRIL].any():
+            # The loop's triangle: its Householder QR is the identity (every reflector of a
+            # column with zeros below the diagonal is I), so R = jac and Q^T r = r.
+            factor, projected = jac, sub.res
+        else:
+            factor, projected = qr4(np.array(jac, dtype=float))
+            factor, projected = projected, factor.T @ sub.res  # R (4, 4) and Q^T r
         rows = sub.rows_for_backends
-        lift = lambda m: np.hstack([m, np.zeros((m.shape[0], 4))])  # noqa: E731
-        zero = np.vstack([np.hstack([factor, _MINUS_EYE]), lift(rows.eq_matrix)])
-        zero_rhs = np.concatenate([-projected, rows.eq_rhs])
-        nonneg = np.vstack([_BOX, rows.ineq_matrix])
-        nonneg_rhs = np.concatenate([np.full(8, sub.radius), rows.ineq_rhs])
-        blocks = [(clarabel.ZeroConeT(len(zero_rhs)), zero, zero_rhs),
-                  (clarabel.NonnegativeConeT(len(nonneg_rhs)), lift(nonneg), nonneg_rhs)]
-        for cone in sub.cones:
-            block, rhs = cone_block(cone)
-            blocks.append((clarabel.SecondOrderConeT(3), lift(block), rhs))
-        return blocks, rows, len(zero_rhs), len(nonneg_rhs)
+        eq, ineq, cones = len(rows.eq), len(rows.ineq), sub.cones
+        zero_size, nonneg_size = 4 + eq, 8 + ineq
+        matrix = np.zeros((zero_size + nonneg_size + 3 * len(cones), 8))
+        rhs = np.empty(matrix.shape[0])
+        matrix[:4, :4] = factor
+        matrix[:4, 4:] = _MINUS_EYE
+        rhs[:4] = -projected
+        if eq:
+            matrix[4:zero_size, :4] = rows.eq_matrix
+            rhs[4:zero_size] = rows.eq_rhs
+        matrix[zero_size:zero_size + 8, :4] = _BOX
+        rhs[zero_size:zero_size + 8] = sub.radius
+        if ineq:
+            matrix[zero_size + 8:zero_size + nonneg_size, :4] = rows.ineq_matrix
+            rhs[zero_size + 8:zero_size + nonneg_size] = rows.ineq_rhs
+        kinds = [clarabel.ZeroConeT(zero_size), clarabel.NonnegativeConeT(nonneg_size)]
+        at = zero_size + nonneg_size
+        for cone in cones:  # cone_block: [0; -B] / R and [R; u] / R
+            matrix[at + 1:at + 3, :4] = -cone.matrix / cone.radius
+            rhs[at] = cone.radius / cone.radius
+            rhs[at + 1:at + 3] = cone.center / cone.radius
+            kinds.append(clarabel.SecondOrderConeT(3))
+            at += 3
+        return csc_of(matrix), rhs, kinds, rows, zero_size, nonneg_size
 
     def solve_native(self, sub: StepProblem, rung: int = 0) -> Step:
-        """Clarabel native on :meth:`native_blocks`."""
-        blocks, rows, zero_size, nonneg_size = self.native_blocks(sub)
+        """Clarabel native on :meth:`native_data`."""
+        import clarabel
+
+        matrix, rhs, kinds, rows, zero_size, nonneg_size = self.native_data(sub)
         try:
-            result = clarabel_solve(_step_hessian(), np.zeros(8), blocks, self.settings[rung])
+            result = clarabel.DefaultSolver(_step_hessian(), np.zeros(8), matrix, rhs, kinds,
+                                            self.settings[rung]).solve()
         except BaseException as exc:  # Clarabel raises a pyo3 PanicException on bad data
             if isinstance(exc, (KeyboardInterrupt, SystemExit)):
                 raise
@@ -161,10 +196,10 @@ class ConeStep:
         status = str(result.status)
         if status in _INFEASIBLE:
             return failed(f"clarabel: {status}", infeasible=True, iterations=result.iterations)
-        w = finite_step(np.asarray(result.x)[:4])
+        w = finite_step(result.x[:4])
         if status != "Solved" or w is None:
             return failed(f"clarabel: {status}", iterations=result.iterations)
-        z = np.asarray(result.z)
+        z = np.array(result.z)
         multipliers = rows.multipliers(z[4:zero_size], z[zero_size + 8:zero_size + nonneg_size])
         # z_0 of each cone block is the multiplier of ||u + B w|| / R <= 1.
         start = zero_size + nonneg_size

@@ -107,12 +107,14 @@ from constrained_tma.result import Status
 from constrained_tma.tolerances import ON_BOUND_RTOL
 
 from .base import Outcome, Solver
-from .gauss_newton_linalg import back_substitution, eigh, householder_r, lstsq, qr_q
+from .gauss_newton_linalg import back_substitution, eigh, householder_r, lstsq, qr_q, solve
 
 SLACKS = ("single-root", "paper")
 # A Gauss-Newton step this small relative to the state that still cannot decrease PI_c is at
 # round-off (the square root of the machine epsilon), not a stall.
 ROUND_OFF_STEP = float(np.sqrt(np.finfo(float).eps))
+_IDENTITY = np.eye(4)
+_IDENTITY.setflags(write=False)
 
 
 def paper_slack(q: float, lower: float, upper: float) -> tuple[float, float]:
@@ -265,7 +267,7 @@ class _Iteration:
         # step across them); for an angle the tangent part is zero, since its level sets are
         # rays, while its full Hessian is indefinite.
         basis = qr_q(grads.T)
-        tangent = np.eye(4) - basis @ basis.T
+        tangent = _IDENTITY - basis @ basis.T
         reduced = tangent @ total @ tangent
         weights, vectors = eigh(0.5 * (reduced + reduced.T))
         keep = weights > 1e-12 * max(float(np.max(np.abs(weights))), 1e-300)
@@ -280,10 +282,10 @@ class _Iteration:
         at_trial = np.array([self.bounds[i].q.gradient(trial) for i in index], dtype=float)
         if not (np.isfinite(at_trial).all() and np.isfinite(now).all()):
             return trial
-        try:
-            shift = at_trial.T @ np.linalg.solve(at_trial @ at_trial.T, targets - now)
-        except np.linalg.LinAlgError:
+        solution = solve(at_trial @ at_trial.T, targets - now)
+        if solution is None:    # a singular Gram matrix
             return trial
+        shift = at_trial.T @ solution
         self.corrections += 1
         return trial + shift
 

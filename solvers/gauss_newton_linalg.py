@@ -35,6 +35,7 @@ def _check_lapack():
         b = a[:4, 4].copy()
         s = a[:4, :4] + a[:4, :4].T
         ok = (np.array_equal(np.triu(fast[:5]), np.linalg.qr(a, mode="r"))
+              and np.array_equal(lapack.solve1(s, b, signature="dd->d"), np.linalg.solve(s, b))
               and np.array_equal(_qr_q(lapack, g), np.linalg.qr(g)[0])
               and np.array_equal(_lstsq(lapack, g, b), np.linalg.lstsq(g, b, rcond=None)[0])
               and all(np.array_equal(u, v) for u, v in zip(lapack.eigh_lo(s, signature="d->dd"), np.linalg.eigh(s))))
@@ -85,6 +86,19 @@ def qr_q(a: np.ndarray) -> np.ndarray:
 def lstsq(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``np.linalg.lstsq(a, b, rcond=None)[0]`` of a finite float64 matrix and vector."""
     return np.linalg.lstsq(a, b, rcond=None)[0] if _LAPACK is None else _lstsq(_LAPACK, a, b)
+
+
+def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """``np.linalg.solve(a, b)`` of a finite square float64 matrix and vector (LAPACK ``gesv``);
+    ``None`` where ``a`` is singular (where ``np.linalg.solve`` raises ``LinAlgError``)."""
+    if _LAPACK is None:
+        try:
+            return np.linalg.solve(a, b)
+        except np.linalg.LinAlgError:
+            return None
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore", under="ignore"):
+        out = _LAPACK.solve1(a, b, signature="dd->d")
+    return None if np.isnan(out).any() else out   # a singular a: gesv's info > 0, NaN out
 
 
 def eigh(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

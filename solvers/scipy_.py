@@ -64,6 +64,22 @@ scipy-slsqp
     reference on the general-bounds catalogue. fig6's own modes (``PI ~ 1e2-1e3``) converge
     at 1e-12 directly.
 
+    Per-solve overhead (:mod:`.scipy_slsqp`): SLSQP's own work is small here (a 4-variable
+    step, ~10 us), so what surrounded it was most of the time. The same iterates, bit for bit
+    (x, cost, iterations and evaluations identical on the 762 problems below), now come from
+    SciPy's compiled SLSQP step driven directly, LAPACK ``trtrs`` called as
+    ``solve_triangular`` calls it, one ``x(z)`` per point shared by the cost and the rows, the
+    start's residuals and Jacobian reused, and the norm and linear rows evaluated without the
+    generic loop. Median ms per solve, before -> after (``python benchmarks/overhead_study.py
+    --sets fig8 fig6 fig7 catalogue crlb --ablate``: runs 0-3, fastest of 3, interleaved):
+    fig8 unconstrained 2.74 -> 1.32, equality 6.40 -> 2.57, inequality 4.38 -> 1.76; fig6
+    3.01 -> 1.40, 5.94 -> 2.40, 4.26 -> 1.69; catalogue 7.11 -> 1.92; crlb 0.40-0.51 of
+    before. Each change undone alone (fig8, ms added back): the direct loop 0.62 / 1.14 /
+    0.79 (unconstrained / equality / inequality), the direct trtrs 0.74 / 1.46 / 1.06, the
+    fast rows 0.02 / 0.10 / 0.07. Against the user's SciPy code of issue 11 in the same run:
+    0.75-0.86x of ``least_squares`` unconstrained (1.1x on crlb) and 0.31-0.43x of SLSQP
+    with the speed bound.
+
 Status codes are mapped through :data:`LSQ_STATUS` and :data:`SLSQP_STATUS` (fallback
 ``SOLVER_ERROR``); scipy's message goes to ``extras["detail"]`` when not a success.
 
@@ -76,13 +92,13 @@ Status codes are mapped through :data:`LSQ_STATUS` and :data:`SLSQP_STATUS` (fal
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_triangular
-from scipy.optimize import least_squares, minimize
+from scipy.optimize import least_squares
 
 from constrained_tma.result import Status
 
 from .base import Outcome, Solver
 from .bound_forms import NumericRows
+from .scipy_slsqp import WhitenedProblem, slsqp
 
 LSQ_METHODS = ("trf", "lm", "dogbox")
 
@@ -137,24 +153,25 @@ def _valid_x_scale(x_scale) -> bool:
     return values.size in (1, 4) and bool(np.all(np.isfinite(values) & (values > 0)))
 
 
-def _non_finite_start(problem, x0) -> Outcome | None:
-    """A failed Outcome when the residuals or Jacobian at x0 are not finite, else None."""
+def _start(problem, x0) -> tuple[Outcome | None, np.ndarray, np.ndarray]:
+    """``(failed, f, J)`` at x0: a failed Outcome when the residuals or Jacobian are not
+    finite, else None."""
     with np.errstate(invalid="ignore", divide="ignore"):  # checked just below, not warned about
         f, jac = problem.residuals_and_jacobian(x0)
-    if np.all(np.isfinite(f)) and np.all(np.isfinite(jac)):
-        return None
+    if np.isfinite(f).all() and np.isfinite(jac).all():
+        return None, f, jac
     return Outcome(x=x0, status=Status.NUMERICAL_ERROR, iterations=0, evaluations=1,
-                   extras={"detail": "non-finite residuals or Jacobian at x0"})
+                   extras={"detail": "non-finite residuals or Jacobian at x0"}), f, jac
 
 
 def _outcome(x, code: int, table: dict[int, Status], message: str, iterations: int, evaluations: int,
-             **extras) -> Outcome:
+             cost: float | None = None, **extras) -> Outcome:
     status = table.get(int(code), Status.SOLVER_ERROR)
     extras = {"scipy_status": int(code), **extras}
     if not status.success:
         extras["detail"] = f"scipy: {message}"
     return Outcome(x=np.asarray(x, dtype=float), status=status, iterations=int(iterations),
-                   evaluations=int(evaluations), extras=extras)
+                   evaluations=int(evaluations), extras=extras, cost=cost)
 
 
 class ScipyLeastSquares(Solver):
@@ -187,7 +204,7 @@ class ScipyLeastSquares(Solver):
                              f"got {options['x_scale']!r}")
 
     def run(self, problem, x0, options) -> Outcome:
-        failed = _non_finite_start(problem, x0)
+        failed, _, _ = _start(problem, x0)
         if failed:
             return failed
         res = least_squares(problem.residuals, x0, jac=problem.jacobian, method=options["method"],
@@ -213,32 +230,23 @@ class ScipySlsqp(Solver):
         _positive_number(self.name, "ftol", options["ftol"])
 
     def run(self, problem, x0, options) -> Outcome:
-        failed = _non_finite_start(problem, x0)
+        failed, f, jac = _start(problem, x0)
         if failed:
             return failed
-        whitening = _whitening(problem.jacobian(x0))
-
-        def state(z):
-            return x0 + solve_triangular(whitening, z)
-
-        def half_cost_and_gradient(z):
-            f, jac = problem.residuals_and_jacobian(state(z))
-            return 0.5 * float(f @ f), solve_triangular(whitening, jac.T @ f, trans="T")
-
-        constraints = _bound_constraints(problem, state, whitening)
-        res = minimize(half_cost_and_gradient, np.zeros(x0.size), jac=True, method="SLSQP",
-                       constraints=constraints,
-                       options={"maxiter": options["max_iterations"], "ftol": options["ftol"]})
+        whitened = _whitened_problem(problem, x0, f, jac)
+        fun, m = whitened.half_cost_and_gradient, whitened.size
+        res = slsqp(fun, np.zeros(x0.size), whitened.sides, whitened.sides_jacobian, m,
+                    options["max_iterations"], options["ftol"])
         nit, nfev, extras = res.nit, res.nfev, {}
         # A precision goal below the round-off of PI/2 makes the line search fail at the optimum
         # (mode 8): go on from there once with acc at that floor (module docstring).
         floor = SLSQP_ROUNDOFF * float(res.fun) if np.isfinite(res.fun) else 0.0
         remaining = options["max_iterations"] - res.nit
         if res.status == 8 and floor > options["ftol"] and remaining > 0:
-            res = minimize(half_cost_and_gradient, res.x, jac=True, method="SLSQP", constraints=constraints,
-                           options={"maxiter": remaining, "ftol": floor})
+            res = slsqp(fun, res.x, whitened.sides, whitened.sides_jacobian, m, remaining, floor)
             nit, nfev, extras = nit + res.nit, nfev + res.nfev, {"ftol_floor": floor}
-        return _outcome(state(res.x), res.status, SLSQP_STATUS, res.message, nit, nfev, **extras)
+        return _outcome(whitened.state(res.x), res.status, SLSQP_STATUS, res.message, nit, nfev,
+                        cost=whitened.cost_at(res.x), **extras)
 
 
 def _whitening(jac: np.ndarray) -> np.ndarray:
@@ -251,22 +259,14 @@ def _whitening(jac: np.ndarray) -> np.ndarray:
     return np.diag(np.where(norms > 0.0, norms, 1.0))
 
 
-def _bound_constraints(problem, state, whitening) -> list[dict]:
-    """One SLSQP inequality per finite side of every row of every bound (module docstring):
-    ``g - lbg >= 0`` and ``ubg - g >= 0``, an equality row giving both; Jacobians in z."""
-    if not problem.bounds:
-        return []
-    rows = NumericRows(problem)
-    lower, upper = np.isfinite(rows.lower), np.isfinite(rows.upper)
-    if not (lower.any() or upper.any()):
-        return []
-
-    def sides(z):
-        g = rows.values(state(z))
-        return np.concatenate([g[lower] - rows.lower[lower], rows.upper[upper] - g[upper]])
-
-    def sides_jacobian(z):  # d g / d z = d g / d x  U^-1
-        jac = solve_triangular(whitening, rows.jacobian(state(z)).T, trans="T").T
-        return np.vstack([jac[lower], -jac[upper]])
-
-    return [{"type": "ineq", "fun": sides, "jac": sides_jacobian}]
+def _whitened_problem(problem, x0, f, jac) -> WhitenedProblem:
+    """SLSQP's problem in z (:class:`.scipy_slsqp.WhitenedProblem`): one inequality per finite
+    side of every row of every bound (module docstring), ``g - lbg >= 0`` and ``ubg - g >= 0``,
+    an equality row giving both."""
+    upper = _whitening(jac)
+    if problem.bounds:
+        rows = NumericRows(problem)
+        lower, upper_side = np.isfinite(rows.lower), np.isfinite(rows.upper)
+        if lower.any() or upper_side.any():
+            return WhitenedProblem(problem, x0, upper, f, jac, rows, lower, upper_side)
+    return WhitenedProblem(problem, x0, upper, f, jac)

@@ -152,7 +152,8 @@ from constrained_tma.result import Status
 from .base import Outcome, Solver
 from .cone_step import ConeStep
 from .linalg4 import solve4
-from .qp_steps import BoxQpStep, Step
+from .qp_steps import BoxQpStep
+from .step_problem import Step
 from .sqp_merit import Tally, Trial, model_violation, raise_penalties, second_order_correction, step_multipliers
 from .sqp_model import (  # noqa: F401 (BOX_CAP, KAPPA, relax_step: the method's constants and API)
     BOX_CAP, KAPPA, BoundSet, Linearization, linearize, relax, relax_step)
@@ -308,7 +309,9 @@ class _Sqp(Solver):
                   "penalty": float(np.max(mu * scales)) if m else 0.0, **tally.report()}
         if detail:
             extras["detail"] = detail
-        return Outcome(x=x, status=status, iterations=iterations, evaluations=evaluations, extras=extras)
+        # f is the residuals at x (the start or an accepted trial): PI for the front door.
+        return Outcome(x=x, status=status, iterations=iterations, evaluations=evaluations, extras=extras,
+                       cost=float(f @ f))
 
 
 def _norm(v: np.ndarray) -> float:

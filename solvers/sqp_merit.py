@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .qp_steps import Step
+from .step_problem import Step
 from .sqp_model import BoundSet, Linearization, is_singular
 
 

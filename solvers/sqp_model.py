@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .linalg4 import inv4, qr4
-from .qp_steps import Cone, StepProblem
+from .step_problem import Cone, StepProblem
 
 KAPPA = 0.8           # fraction of the achievable violation reduction a relaxed bound asks for
 BOX_CAP = 1e3         # largest box half-width in the subproblem's normalised variables

@@ -227,6 +227,90 @@ def test_least_violation_of_an_infeasible_cone_step():
     assert relaxed.solved
 
 
+# -- the step solvers' data, built without per-step wrappers ------------------------------------
+def loop_subproblems(solver: str) -> list:
+    """The subproblems the SQP loop hands its step solver on fig6 (speed equality and bound, a
+    course arc with a range bound and the known side: rows of both kinds, cones for sqp-soc)."""
+    from constrained_tma import Constraint, course, range_at
+
+    stepper = qp_steps.BoxQpStep if solver == "sqp-box" else cone_step.ConeStep
+    captured, original = [], stepper.solve
+
+    def capture(self, sub):
+        captured.append(sub)
+        return original(self, sub)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(stepper, "solve", capture)
+        for frequency in (0.25, 2.0):
+            case = fig6(frequency)
+            mixed = case.problem.with_constraints(Constraint(course(), 40.0, 50.0),
+                                                  Constraint(range_at(0.0), None, 79.0)).with_known_side()
+            for problem in (case.modes["equality"], case.modes["inequality"], mixed):
+                ctma.solve(problem, solver)
+    return captured
+
+
+def mixed_rows_subproblem() -> qp_steps.StepProblem:
+    """An equality row, a two-sided row and a one-sided one, with a Jacobian that is not a
+    triangle (6 x 4)."""
+    return qp_steps.StepProblem(jac=np.vander(np.linspace(0.5, 2.0, 6), 4), res=np.linspace(-1.0, 1.0, 6),
+                                radius=2.0, rows=[[1.0, 0.0, 2.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 1.0, -1.0]],
+                                lower=[0.5, -0.2, -np.inf], upper=[0.5, 0.1, 0.3])
+
+
+@pytest.mark.skipif("daqp" not in qpsolvers.available_solvers, reason="the direct call is DAQP's")
+def test_direct_daqp_step_is_the_qpsolvers_step(subproblems):
+    # Reference: the same QP through qpsolvers.solve_problem (BoxQpStep.qp_problem).
+    stepper = qp_steps.BoxQpStep("daqp")
+    subs = (loop_subproblems("sqp-box") + [dataclasses.replace(s, cones=()) for s in subproblems.values()]
+            + [mixed_rows_subproblem()])
+    assert any(len(s.linear_rows().eq) and len(s.linear_rows().ineq) for s in subs)  # both kinds together
+    for sub in subs:
+        rows = sub.linear_rows()
+        direct = stepper.solve(sub)
+        via = qp_steps.first_solved(lambda rung: stepper.solve_qp(rows, stepper.qp_problem(sub, rows), rung), 2)
+        assert direct.solved == via.solved
+        assert np.array_equal(direct.w, via.w)
+        assert np.array_equal(direct.row_multipliers, via.row_multipliers)
+        assert direct.iterations == via.iterations
+
+
+def _stacked_cone_data(sub):
+    """Clarabel's A and b over [w, t] as the cone_step docstring writes them, block by block
+    (the triangle by np.linalg.qr, the rows by linear_rows)."""
+    q, r = np.linalg.qr(np.array(sub.jac, dtype=float))
+    rows = sub.linear_rows()
+    lift = lambda m: np.hstack([m, np.zeros((m.shape[0], 4))])  # noqa: E731
+    eq = rows.units[rows.eq] if rows.eq else np.zeros((0, 4))
+    ineq = np.array([sign * rows.units[k] for k, sign, _ in rows.ineq]).reshape(-1, 4)
+    blocks = [np.hstack([r, -np.eye(4)]), lift(eq), lift(np.eye(4)), lift(-np.eye(4)), lift(ineq)]
+    rhs = [-(q.T @ sub.res), np.array(rows.eq_rhs, dtype=float), np.full(8, sub.radius),
+           np.array([h for _, _, h in rows.ineq], dtype=float)]
+    for cone in sub.cones:
+        blocks.append(lift(np.vstack([np.zeros((1, 4)), -cone.matrix]) / cone.radius))
+        rhs.append(np.r_[cone.radius, cone.center] / cone.radius)
+    return np.vstack(blocks), np.concatenate(rhs)
+
+
+def test_native_cone_data_is_the_stacked_blocks(subproblems):
+    from scipy import sparse
+
+    stepper = cone_step.ConeStep("native")
+    subs = loop_subproblems("sqp-soc") + list(subproblems.values()) + [mixed_rows_subproblem()]
+    assert any(s.cones for s in subs)
+    for sub in subs:
+        matrix, rhs, kinds, rows, zero_size, nonneg_size = stepper.native_data(sub)
+        dense, expected_rhs = _stacked_cone_data(sub)
+        assert np.array_equal(matrix.toarray(), dense)
+        assert np.array_equal(rhs, expected_rhs)
+        canonical = sparse.csc_matrix(dense)  # no stored zeros, rows sorted: Clarabel sees one structure
+        canonical.eliminate_zeros()
+        assert np.array_equal(matrix.indptr, canonical.indptr) and np.array_equal(matrix.indices, canonical.indices)
+        assert (zero_size, nonneg_size) == (4 + len(rows.eq), 8 + len(rows.ineq))
+        assert len(kinds) == 2 + len(sub.cones)
+
+
 # -- contract (max_iterations=1 and unknown options: tests/test_solver_contract.py) --------------
 @pytest.mark.parametrize("solver, options", [
     ("sqp-box", {"bogus": 1}), ("sqp-soc", {"bogus": 1}), ("sqp-box", {"qp_solver": "no-such-qp"}),
@@ -273,3 +357,14 @@ def test_backends_that_print_stay_quiet(backend, capfd):
     res = ctma.solve(fig6(2.0).modes["inequality"], "sqp-box", qp_solver=backend)
     assert res.success, res.message
     assert capfd.readouterr() == ("", "")
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_reported_cost_is_the_problems_cost_at_x(solver):
+    # The loop hands the front door PI from the residuals it has at x (Outcome.cost): it must be
+    # problem.cost(x) bit for bit, converged or not.
+    case = fig6(2.0)
+    for problem in (*case.modes.values(), case.problem.with_speed_bounds(0.02, 0.03)):
+        for options in ({}, {"max_iterations": 2}):
+            res = ctma.solve(problem, solver, **options)
+            assert res.cost == problem.cost(res.x)
