@@ -47,9 +47,10 @@ __all__ = ["solve_batch", "MAX_STACK"]
 
 # Problems per stack: large enough that the per-iteration Python overhead is shared by many
 # problems, small enough that a stack's arrays (B x 2N x 4 Jacobians) stay near the cache.
-# Measured on the fig8 problems of benchmarks/bench_batch.py (CPU time per problem, 1,000
-# problems): 250, 500 and 1,000 within 10% of each other, 100 about 20% slower.
-MAX_STACK = 500
+# Measured on fig8 problems (N = 100, unconstrained and equality alternating; CPU time):
+# 10,000 problems at 500 / 1,000 / 2,500 / 5,000 per stack gave 3,520 / 3,640 / 3,310 / 3,220
+# problems/s; 2,000 problems at 100 / 200 / 500 / 1,000 gave 2,800 / 3,200 / 3,600 / 3,900.
+MAX_STACK = 1000
 
 
 def solve_batch(problems, solver: str = "gauss-newton", **options) -> list[Result]:

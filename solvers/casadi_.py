@@ -44,7 +44,9 @@ Tolerance (option ``tol``, IPOPT's ``tol``)
     Default 1e-10 rather than IPOPT's 1e-8. IPOPT scales the cost by its gradient at x0,
     which is large far from the optimum; an interior solution is then held off the data
     optimum by the final barrier term, by up to ~1e-6 relative on noise-free straight-array
-    problems at 1e-8 (~1e-9 at 1e-10, for a few more iterations).
+    problems at 1e-8 (~1e-9 at 1e-10, for a few more iterations). Where the cost is scaled
+    less (phase two, which starts at the optimum) 1e-10 is below the residuals' round-off;
+    those instances stop at the floor (Phase one).
 
 Hessian (option ``hessian``)
     ``"gauss-newton"`` (default): ``sigma_f 2 J^T J + sum_i lambda_i Hess g_i`` -- the
@@ -74,18 +76,35 @@ Phase one (option ``phase_one``, default True)
     point of the rows (the cost rises along every feasible velocity when the data's course
     is outside the arc: IPOPT stopped there, v ~ 1e-13, at 2800 times the optimal cost).
     With ``phase_one`` IPOPT first solves the problem without those rows (their sides set
-    to ``-inf``/``inf``; same instance, same start), then the full problem from that
+    to ``-inf``/``inf``; same NLP, same start), then the full problem from that
     solution; ``iterations`` and the evaluation counts add both, ``extras`` says how many
     iterations were phase one. ``max_iterations`` bounds each phase; when phase one
     reaches it, its point is returned as MAX_ITERATIONS. On the 61 figure-7a equality points
     from the fix, without phase one, the exact Hessian missed the best solver's cost at 44
     (25 mirrors, 19 higher local minima up to 25 % above, f < 0.6), the Gauss-Newton Hessian
     at 4 (mirrors); with the known side at 22 and 5; with phase one and the Gauss-Newton
-    Hessian at none, with or without the known side. Without a degenerate row at the start
-    there is one solve, as before. Should the full problem fail from phase one's point (seen
-    at the lowest noise level of the ``crlb`` scenario, delay std 1e-7 s: 80 of 100 equality
-    runs ran out of iterations there), it is solved once more in one phase from x0, and that
-    result is kept if it succeeds (``extras["fallback"]`` says so; counts add up).
+    Hessian at none, with or without the known side. Phase one runs at ``tol /``
+    :data:`PHASE_ONE_TOL_FACTOR` (10) on its own instance (which also decreases the barrier
+    parameter sooner: :mod:`~constrained_tma.solvers.casadi_nlp`, "Phase one's barrier"),
+    and when it converges (``Solve_Succeeded``) to a point whose rows, the left-out sides included, are within
+    ``tol`` of their limits, that point is the result and phase two is skipped
+    (``extras["phase_two"]`` says so): a local minimum of the relaxed problem that is feasible
+    for the full one is a local minimum of the full one, the upper side of the equality being
+    active there, and the extra digit of phase one keeps its barrier slack (~5e-11 of S^2 at
+    ``tol``, 1.5e-9 relative in cost on fig6; ~5e-12 at ``tol / 10``) within the 1e-9 of the
+    full solve. Otherwise phase two starts next to the optimum and runs on its own instance of
+    the NLP, which stops at the round-off floor instead of spending IPOPT's 15 "acceptable"
+    iterations there (as does the NLP without rows; :mod:`~constrained_tma.solvers.casadi_nlp`,
+    "Stopping at the round-off floor"). Fig6 equality: 31 -> 11 median iterations (phase two
+    skipped at every point, the equality's upper side active; 22 with the floor stop alone,
+    16 with phase one at tol / 10 but IPOPT's barrier_tol_factor); fig7 equality 23 -> 15
+    (phase two still needed at the low frequencies, where phase one ends below S*). Without a degenerate row at the
+    start there is one solve, as before. Should the full
+    problem fail from phase one's point (seen before the floor stop at the lowest noise level
+    of the ``crlb`` scenario, delay std 1e-7 s: 80 of 100 equality runs ran out of iterations
+    there; run 0 now ends at the floor, 2.5e-9 relative lower in cost), it is solved once more
+    in one phase from x0, and that result is kept if it succeeds (``extras["fallback"]`` says
+    so; counts add up).
 
 Bound relaxation
     IPOPT relaxes every inequality by ``bound_relax_factor`` (1e-8) of its bound, so an
@@ -140,6 +159,8 @@ RUN_OFF = 1e3
 # "Search_Direction_Becomes_Too_Small" counts as converged at a last iterate within these
 # (IPOPT's acceptable_tol, and its primal infeasibility on the dimensionless rows).
 ACCEPTABLE_DUAL, ACCEPTABLE_PRIMAL = 1e-6, 1e-8
+# Phase one runs at tol / PHASE_ONE_TOL_FACTOR (module docstring, Phase one).
+PHASE_ONE_TOL_FACTOR = 10.0
 
 # IPOPT's ApplicationReturnStatus as CasADi reports it -> Status; anything else is SOLVER_ERROR.
 IPOPT_STATUS: dict[str, Status] = {
@@ -253,29 +274,43 @@ def _ran_off(problem, x0, x) -> bool:
 
 
 def _phases(problem, x0, options) -> Outcome:
-    """Phase one (if any) and the full problem with one instance (module docstring)."""
+    """Phase one (if any, on the NLP's instance at tol / 10) and the full problem (module
+    docstring): in one phase on the NLP's instance, or as phase two, unless skipped, on the
+    instance that stops at the round-off floor."""
     shape = structure(problem)
-    solver, lock = _instance(problem.samples, shape, options)
     scale = column_scale(problem)
     z0 = forms.nudge_off_singular(problem, x0 * scale, scale)
     p = parameters(problem)
     lbg, ubg = row_limits(problem)
+    # Without rows the NLP stops at its round-off floor (module docstring, Stopping at the floor).
+    solver, lock = _instance(problem.samples, shape, options, floor=not lbg.size)
     relaxed = _phase_one_limits(problem, shape, x0, lbg, ubg) if options["phase_one"] else None
     calls: dict[str, int] = {}
     iterations = phase_one = 0
     with lock:  # one nlpsol memory: keep a solve and its stats together across threads
         if relaxed is not None:
-            first = solver(x0=z0, p=p, lbg=relaxed[0], ubg=relaxed[1])
-            stats = solver.stats()
+            # At tol / 10 (its own instance), so that a solution which meets the left-out sides
+            # is the full problem's to 1e-9 relative in cost (module docstring, Phase one).
+            tight, tight_lock = _instance(problem.samples, shape,
+                                          {**options, "tol": options["tol"] / PHASE_ONE_TOL_FACTOR}, phase_one=True)
+            with tight_lock:   # a phase-one instance is never another solve's outer lock: no cycle
+                first = tight(x0=z0, p=p, lbg=relaxed[0], ubg=relaxed[1])
+                stats = tight.stats()
             iterations, calls = int(stats.get("iter_count", 0)), _calls(stats)
             z1 = np.array(first["x"], dtype=float).ravel()
             if np.all(np.isfinite(z1)):
                 z0 = z1
-        if relaxed is not None and stats.get("return_status") == "Maximum_Iterations_Exceeded":
-            solution, calls = first, {}      # the iteration budget ran out in phase one
+        skip = relaxed is not None and _meets_rows(first, stats, lbg, ubg, options["tol"])
+        if relaxed is not None and (skip or stats.get("return_status") == "Maximum_Iterations_Exceeded"):
+            solution, calls = first, {}      # phase one's point solves the full problem, or the budget ran out
             phase_one, iterations = iterations, 0
-        else:
+        elif relaxed is not None:   # phase two: from next to the optimum, stops at the floor
             phase_one = iterations
+            second, second_lock = _instance(problem.samples, shape, options, floor=True)
+            with second_lock:
+                solution = second(x0=z0, p=p, lbg=lbg, ubg=ubg)
+                stats = second.stats()
+        else:
             solution = solver(x0=z0, p=p, **({"lbg": lbg, "ubg": ubg} if lbg.size else {}))
             stats = solver.stats()
     x = np.array(solution["x"], dtype=float).ravel() / scale
@@ -283,6 +318,8 @@ def _phases(problem, x0, options) -> Outcome:
     status = IPOPT_STATUS.get(return_status, Status.SOLVER_ERROR)
     extras = {"return_status": return_status, "phase_one_iterations": phase_one,
               "phases": 2 if relaxed is not None and solution is not first else 1}
+    if relaxed is not None and skip:
+        extras["phase_two"] = "skipped: phase one's solution meets the rows it left out"
     if return_status != "Solve_Succeeded":
         extras["detail"] = f"IPOPT: {return_status}"
     if return_status == "Search_Direction_Becomes_Too_Small" and _acceptable(stats):
@@ -294,6 +331,15 @@ def _phases(problem, x0, options) -> Outcome:
     extras.update({k: v + calls.get(k, 0) for k, v in _calls(stats).items()})
     return Outcome(x=x, status=status, iterations=iterations + int(stats.get("iter_count", 0)),
                    evaluations=int(extras.get("n_call_nlp_f", 0)), extras=extras)
+
+
+def _meets_rows(first, stats: dict, lbg: np.ndarray, ubg: np.ndarray, tol: float) -> bool:
+    """True when phase one converged (``Solve_Succeeded``) to a point whose rows, the left-out
+    sides included, are within ``tol`` of ``lbg .. ubg`` (module docstring, Phase one)."""
+    if stats.get("return_status") != "Solve_Succeeded":
+        return False
+    g = np.array(first["g"], dtype=float).ravel()
+    return bool(np.all(g >= lbg - tol) and np.all(g <= ubg + tol))
 
 
 def _acceptable(stats: dict) -> bool:

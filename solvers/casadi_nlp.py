@@ -8,8 +8,9 @@ Build once, solve many
     The symbolic NLP (SX, ``expand``) and its IPOPT instance depend only on the number of
     samples N, on the *form* of every bound in order (norm, linear, wedge, half-plane, ray,
     arc, free: the constraint kinds and, for an angle, its arc's width class), and on the
-    options baked into the instance (``hessian``, ``tol``, ``max_iterations``); that tuple is
-    the cache key. Everything else enters per solve: measured delays, assumed sensor
+    options baked into the instance (``hessian``, ``tol``, ``max_iterations``, and whether it
+    stops at the round-off floor: phase two has its own instance of the same NLP); that tuple
+    is the cache key. Everything else enters per solve: measured delays, assumed sensor
     positions (N, 3, 2), sample times, sigma and sound speed, and for every bound its
     ``q.matrix`` (column-scaled), ``q.offset``, centre or arc ends (as cosines and sines) and
     scale, in the parameter vector ``p``; the row bounds as ``lbg``/``ubg``. Which sides of
@@ -29,13 +30,55 @@ Scaling
 
 Options baked into an instance
     ``tol``, ``max_iter``, the Hessian, ``bound_relax_factor = 0`` (see the solver's module
-    docstring), silent output, and ``calc_lam_p`` off. IPOPT's defaults are kept where a
-    measured alternative did not help or moved the optimum (fig6 grid x modes and the
-    straight catalogue x speed-bound modes, against the defaults): ``mu_strategy =
-    "adaptive"`` (19 % higher cost at some fig6 points: another local minimum), no NLP
-    scaling (3x the iterations), MUMPS without its scalings, ``fast_step_computation``,
-    ``min_refinement_steps = 0``, ``max_soc = 0`` (costs moved by up to 5e-8 relative, no
-    faster), SPRAL instead of MUMPS (2.6x slower), ``record_time`` off (no difference).
+    docstring), silent output, ``calc_lam_p`` off, and whether it stops at the round-off floor
+    (below); all of them are in the cache key. IPOPT's defaults are kept where a measured
+    alternative did not help or moved the optimum (fig6 grid x modes and the straight
+    catalogue x speed-bound modes, against the defaults): ``mu_strategy = "adaptive"`` (19 %
+    higher cost at some fig6 points: another local minimum; in phase one only, 5 fewer
+    iterations on fig6 equality but a higher local minimum, 2194 against 2143, at a figure-7a
+    point with the known side), ``barrier_tol_factor = 100`` on every instance (4 fewer iterations on fig6
+    equality, but on four noise-free catalogue cases with a degenerate active bound the cost,
+    ~1e-7..1e-6, ended up to 88 % higher), ``mu_init = 1e-2`` or ``1e-3``, a looser phase-one
+    ``tol`` (1e-3..1e-6: phase one 3 iterations shorter, phase two as much longer), a warm start
+    of phase two from phase one's multipliers (``warm_start_init_point``, ``mu_init = 1e-9``: one
+    iteration more), no NLP scaling (2-3x the iterations), MUMPS without its scalings,
+    ``fast_step_computation``, ``min_refinement_steps = 0``, ``max_soc = 0`` (costs moved by up
+    to 5e-8 relative, no faster), SPRAL instead of MUMPS (2.6x slower), ``record_time`` off,
+    ``bound_consistency`` off, ``check_derivatives_for_naninf``, ``timing_statistics`` (no
+    difference beyond the noise). ``benchmarks/ipopt_options.py`` prints the table.
+
+Stopping at the round-off floor (:data:`FLOOR_OPTIONS`)
+    ``tol = 1e-10`` is absolute on IPOPT's scaled NLP, and IPOPT scales the cost by its gradient
+    at the start. Phase two starts next to the optimum, where that gradient is 1e3-1e4 times
+    smaller than at the fix: the cost is scaled ~1e4 times less down than in phase one, and its
+    dual infeasibility stalls at round-off (~1e-9, the residuals' own round-off, steps ~1e-12,
+    line searches of 14-18 trials) above ``tol``. IPOPT then took its 15 "acceptable" iterations
+    (``acceptable_iter``) to give up: 15 of the 31 iterations on fig6 equality, 52 of 61 points.
+    The same stall ends the NLPs without rows (unconstrained: 17 iterations and 356 cost
+    evaluations at fig6 f = 1, 7 and 22 now). Their instances stop once two consecutive
+    iterations are acceptable and changed the cost by less than 1e-12 relative
+    (``acceptable_iter = 2``, ``acceptable_obj_change_tol = 1e-12``, IPOPT's other acceptable
+    tolerances at their defaults). Measured against the previous options with a fresh instance
+    per solve, on every ipopt solve of tests/test_ipopt.py, test_general_bounds.py,
+    test_solver_contract.py and test_scipy_solvers.py (slow tests included) and the fig6 and
+    fig7 grids in all three modes (fig7 also with the known side), 740 solves: the same status
+    everywhere and the cost within 1e-9 relative (+1e-14 absolute, the noise-free costs ~1e-20),
+    iterations 13,728 -> 11,273; fig6 equality 31 -> 22 (phase one 16 + phase two 6),
+    unconstrained 7 -> 6 (fig7: 19 -> 8). With phase two skipped when phase one's solution
+    meets every row (:mod:`~constrained_tma.solvers.casadi_`, Phase one): the same check, 0
+    failures, 10,738 iterations, fig6 equality 16. Not for an NLP with rows in its first (or
+    only) phase: there the barrier is still being driven down when the cost stops moving (costs
+    1.4-3.3e-9 relative higher on three catalogue cases with a speed or bearing bound; on phase
+    one at tol / 10 alone, fig7 equality 21 -> 16 iterations, but 1.4e-9 higher on the crlb
+    case of tests/test_ipopt.py, whose cost is flat to a few 1e-9 at that noise level).
+
+Phase one's barrier (:data:`PHASE_ONE_OPTIONS`)
+    Phase one's instance (at ``tol / 10``, see the solver's module docstring) decreases the
+    barrier parameter once each subproblem is solved to ``100 mu`` (IPOPT's
+    ``barrier_tol_factor``, default 10): fig6 equality 16 -> 11 median iterations; the final
+    accuracy is still ``tol / 10``. The same check as above (740 solves, fresh instances): 0
+    failures, 10,738 -> 9,774 iterations. On every instance instead it moved four noise-free
+    catalogue optima with a degenerate active bound (above), so it is phase one's only.
 
 Compiled evaluations (environment ``CTMA_IPOPT_COMPILE=1``, off by default)
     The NLP's functions (cost, rows, their derivatives and the Hessian above) are written as
@@ -63,6 +106,16 @@ import casadi as ca
 import numpy as np
 
 from . import bound_forms as forms
+
+# IPOPT's acceptable-level test made a stop at the round-off floor (module docstring, Stopping at
+# the floor): two consecutive iterations whose objective changed by less than 1e-12 relative
+# (and within IPOPT's default acceptable tolerances). Baked into the instances of the NLPs without
+# rows and into the instance of phase two.
+FLOOR_OPTIONS = {"ipopt.acceptable_iter": 2, "ipopt.acceptable_obj_change_tol": 1e-12}
+
+# Phase one's instance (module docstring, Phase one's barrier): each barrier subproblem solved
+# to 100 mu instead of 10 mu before mu is decreased.
+PHASE_ONE_OPTIONS = {"ipopt.barrier_tol_factor": 100.0}
 
 _CACHE: dict[tuple, tuple[ca.Function, threading.Lock]] = {}
 _CACHE_LOCK = threading.Lock()
@@ -143,7 +196,8 @@ def _rows(z, p, samples: int, shape: tuple[str, ...]) -> list:
     return out
 
 
-def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_iterations: int) -> ca.Function:
+def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_iterations: int,
+           floor: bool, phase_one: bool) -> ca.Function:
     z = ca.SX.sym("z", 4)
     p = ca.SX.sym("p", 9 * samples + 2 + sum(forms.block_size(f) for f in shape))
     f = _residuals(z, p, samples)
@@ -164,6 +218,8 @@ def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_i
         "ipopt.tol": tol,
         "ipopt.max_iter": max_iterations,
         "ipopt.bound_relax_factor": 0.0,
+        **(FLOOR_OPTIONS if floor else {}),
+        **(PHASE_ONE_OPTIONS if phase_one else {}),
     }
     if hessian == "gauss-newton":
         lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", len(rows))
@@ -176,7 +232,8 @@ def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_i
             hess += ca.hessian(ca.dot(lam_g[curved], g[curved]), z)[0]
         options["hess_lag"] = ca.Function("nlp_hess_l", [z, p, lam_f, lam_g], [ca.triu(hess)],
                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    name = "_".join(["ctma_ipopt", str(samples), *(s.replace("-", "") for s in shape)])
+    name = "_".join(["ctma_ipopt", str(samples), *(s.replace("-", "") for s in shape), *(["floor"] if floor else []),
+                     *(["one"] if phase_one else [])])
     solver = ca.nlpsol(name, "ipopt", nlp, options)
     if os.environ.get("CTMA_IPOPT_COMPILE", "") not in ("", "0"):
         return _compiled(solver, nlp, options) or solver
@@ -216,9 +273,13 @@ def _compiled(solver: ca.Function, nlp: dict, options: dict) -> ca.Function | No
         return None
 
 
-def _instance(samples: int, shape: tuple[str, ...], options: dict) -> tuple[ca.Function, threading.Lock]:
+def _instance(samples: int, shape: tuple[str, ...], options: dict, floor: bool = False,
+              phase_one: bool = False) -> tuple[ca.Function, threading.Lock]:
+    """The cached IPOPT instance of this key; ``floor``: with :data:`FLOOR_OPTIONS`, ``phase_one``:
+    with :data:`PHASE_ONE_OPTIONS` (module docstring)."""
     global _BUILDS
-    key = (samples, shape, options["hessian"], float(options["tol"]), int(options["max_iterations"]))
+    key = (samples, shape, options["hessian"], float(options["tol"]), int(options["max_iterations"]), bool(floor),
+           bool(phase_one))
     with _CACHE_LOCK:
         if key not in _CACHE:
             _CACHE[key] = (_build(*key), threading.Lock())

@@ -46,9 +46,14 @@ def test_builds_once_per_shape():
                for f in np.geomspace(0.2, 8.0, 10) for m in ("equality", "inequality")]
     results = [ctma.solve(p, "ipopt") for p in bounded]
     assert len(results) == 20 and all(r.success for r in results)
-    assert casadi_.build_count() == before + 1  # bounds and data are per-solve inputs
+    # Bounds and data are per-solve inputs: one NLP, with at most three IPOPT option sets (the
+    # full problem, phase one at tol / 10, phase two stopping at the round-off floor).
+    built = casadi_.build_count() - before
+    assert 1 <= built <= 3
+    again = [ctma.solve(p, "ipopt") for p in bounded[:4]]
+    assert all(r.success for r in again) and casadi_.build_count() == before + built
     ctma.solve(bounded[0].with_speed_bounds(None), "ipopt")
-    assert casadi_.build_count() == before + 2  # unbounded: no constraint, another NLP
+    assert casadi_.build_count() == before + built + 1  # unbounded: no constraint, another NLP
 
 
 @pytest.mark.parametrize("hessian", casadi_.HESSIANS)
@@ -123,11 +128,18 @@ def test_builds_once_per_constraint_structure():
     casadi_.clear_cache()
     before = casadi_.build_count()
     first = ctma.solve(_bounded(scenario, 1.0, 0.02, (20.0, 70.0), (0.0, None)), "ipopt")
+    after_first = casadi_.build_count()
     second = ctma.solve(_bounded(scenario, 3.0, 0.03, (350.0, 100.0), (None, 90.0)), "ipopt")
     assert first.success and second.success, (first.message, second.message)
-    assert casadi_.build_count() == before + 1
-    ctma.solve(_bounded(scenario, 1.0, 0.02, (300.0, 150.0), (0.0, None)), "ipopt")   # 210 deg wide
-    assert casadi_.build_count() == before + 2
+    assert first.extras["phase_one_iterations"] > 0 and second.extras["phase_one_iterations"] > 0  # the wedge's apex
+    # One NLP, with at most three IPOPT option sets (the full problem, phase one at tol / 10,
+    # phase two stopping at the round-off floor); the second solve builds none.
+    built = casadi_.build_count() - before
+    assert 1 <= built <= 3
+    assert casadi_.build_count() == after_first or second.extras["phases"] != first.extras["phases"]
+    third = ctma.solve(_bounded(scenario, 1.0, 0.02, (300.0, 150.0), (0.0, None)), "ipopt")   # 210 deg wide
+    assert third.extras["phase_one_iterations"] == 0                  # the arc's start is nudged instead
+    assert casadi_.build_count() == before + built + 1                # another form: another NLP
 
 
 def test_multipliers_are_the_sensitivity_of_the_optimal_cost(fig6):
@@ -198,20 +210,29 @@ def test_a_run_off_to_infinity_falls_back_to_the_exact_hessian():
 
 
 def test_a_failed_full_problem_after_phase_one_is_solved_again_in_one_phase():
-    """crlb at the lowest noise level (1e-7 s), equality, run 0: from phase one's point IPOPT ran
-    out of iterations; one phase from x0 converges. The result is that of the second solve,
-    at gauss-newton's cost (within what gauss-newton's feasibility tolerance buys)."""
+    """crlb at the lowest noise level (1e-7 s), equality, run 0: without the stop at the round-off
+    floor (the options before it), IPOPT ran out of iterations from phase one's point; one phase
+    from x0 converges. The result is that of the second solve, at gauss-newton's cost (within
+    what gauss-newton's feasibility tolerance buys). With the floor stop phase two ends there,
+    at the same cost, and no fallback is needed."""
     scn = ctma.load_scenario("crlb")
     case = scn.realize(frequency=scn.frequencies[0], seed=np.random.SeedSequence([scn.sweep["seed"], 0]),
                        delay_std_s=1e-7)
     problem = case.modes["equality"]
-    res = ctma.solve(problem, "ipopt")
+    res = _as_before(problem)
     assert res.success, res.message
     assert "one phase from x0" in res.extras["fallback"]
     single = ctma.solve(problem, "ipopt", phase_one=False)
     assert res.iterations > single.iterations          # the failed attempt's iterations are counted
     np.testing.assert_allclose(res.x, single.x, rtol=1e-12)
-    assert res.cost == pytest.approx(ctma.solve(problem, "gauss-newton").cost, rel=1e-5)
+    reference = ctma.solve(problem, "gauss-newton").cost
+    assert res.cost == pytest.approx(reference, rel=1e-5)
+    now = ctma.solve(problem, "ipopt")
+    assert now.success and "fallback" not in now.extras
+    assert now.iterations < res.iterations
+    # A flat valley at this noise level: the cost is reproducible to a few 1e-9 relative only.
+    assert now.cost == pytest.approx(res.cost, rel=1e-8)
+    assert now.cost == pytest.approx(reference, rel=1e-5)
 
 
 @pytest.mark.slow  # the first compile of an NLP takes ~8 s
@@ -233,3 +254,59 @@ def test_compiled_evaluations_give_the_same_solve(tmp_path, monkeypatch):
     assert list((tmp_path / "ipopt").glob("*.so"))
     assert compiled.cost == plain.cost and compiled.iterations == plain.iterations
     np.testing.assert_array_equal(compiled.x, plain.x)
+
+
+# -- stopping at the round-off floor ----------------------------------------------------------
+def _as_before(problem):
+    """The solve as before issue 11: phase one at ``tol``, phase two always run, and no stop at
+    the round-off floor (IPOPT's 15 acceptable iterations); fresh instances."""
+    from constrained_tma.solvers import casadi_nlp
+
+    saved = dict(casadi_nlp.FLOOR_OPTIONS), casadi_.PHASE_ONE_TOL_FACTOR, casadi_._meets_rows
+    casadi_nlp.FLOOR_OPTIONS.clear()
+    casadi_.PHASE_ONE_TOL_FACTOR, casadi_._meets_rows = 1.0, lambda *args: False
+    casadi_nlp.clear_cache()
+    try:
+        return ctma.solve(problem, "ipopt")
+    finally:
+        casadi_nlp.FLOOR_OPTIONS.update(saved[0])
+        casadi_.PHASE_ONE_TOL_FACTOR, casadi_._meets_rows = saved[1:]
+        casadi_nlp.clear_cache()
+
+
+@pytest.mark.parametrize("name, mode, index, phase_two", [("fig6", "unconstrained", 30, None),
+                                                          ("fig6", "equality", 36, "skipped"),
+                                                          ("fig7", "equality", 12, "ran")])
+def test_phase_two_and_the_row_free_nlp_stop_at_the_round_off_floor(name, mode, index, phase_two):
+    # fig6 f = 1.0 unconstrained: IPOPT stalled at round-off for 10 iterations and 330 cost
+    # evaluations; f = 1.58 equality: phase two started at the optimum and stalled for 15, now
+    # phase one's solution meets the equality; fig7 f = 0.25 equality: phase two is needed and
+    # stops at the floor. Fresh instances (an instance's earlier solves can move its last digits).
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import user_scipy
+
+    scenario = ctma.load_scenario(name)
+    problem = scenario.realize(frequency=scenario.frequencies[index]).modes[mode]
+    casadi_.clear_cache()
+    res, before = ctma.solve(problem, "ipopt"), _as_before(problem)
+    assert res.success and before.success
+    assert res.iterations < before.iterations
+    assert res.evaluations < before.evaluations
+    if phase_two == "skipped":
+        assert res.extras["phase_two"].startswith("skipped")
+        assert res.extras["phase_one_iterations"] == res.iterations
+    elif phase_two == "ran":
+        assert "phase_two" not in res.extras and res.extras["phases"] == 2
+        assert 0 < res.iterations - res.extras["phase_one_iterations"] < 15   # IPOPT's acceptable_iter
+    if mode == "equality":
+        other = user_scipy.slsqp_fit(problem, *problem.speed_bounds)
+    else:
+        other = user_scipy.least_squares_fit(problem)
+    # The same optimum: the user's SciPy code (independent of this package's solvers) and the
+    # solve without the floor stop.
+    assert res.cost == pytest.approx(problem.cost(other.x), rel=1e-9)
+    assert res.cost == pytest.approx(before.cost, rel=1e-9)
+    assert res.max_violation <= FEASIBILITY_RTOL

@@ -87,8 +87,7 @@ FROM_THE_FIX: dict[tuple[str, str, str], float | str] = {
        for (case, mode), ratio in _FIX_MINIMA.items()},
     **{("scipy-slsqp", case, mode): ratio for (case, mode), ratio in _FIX_MINIMA.items()
        if (case, mode) != ("forward-quarter", "equality")},    # slsqp recovers that one
-    ("ipopt", "forward-60", "lower"): "short",                 # ipopt recovers every other one
-}
+}   # ipopt recovers every one (forward-60 lower stopped 1e-6..1e-3 short before its round-off floor stop)
 FIX_MODES = [mode for mode, (lo, _) in BOUNDS.items() if lo > 0.0]   # the others start at x0 above
 
 
