@@ -13,12 +13,14 @@ Phases, each timed on its own in this process:
 4. the report (``report.md``: summaries, claims, bootstrap intervals).
 
 The wall times depend on the machine's load; run it on an idle machine, or compare phases
-of the same run.
+of the same run. Each phase also prints its CPU seconds (this process and the figure workers),
+which another process's load changes less.
 """
 
 from __future__ import annotations
 
 import argparse
+import resource
 import tempfile
 import time
 import warnings
@@ -33,11 +35,18 @@ from constrained_tma.report import write_report
 from constrained_tma.storage import read_table
 
 
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (the figure workers): on a shared
+    machine a steadier measure of the work than the wall time."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def _timed(label: str, fn):
-    tic = time.perf_counter()
+    tic, cpu = time.perf_counter(), _cpu_seconds()
     out = fn()
     seconds = time.perf_counter() - tic
-    print(f"{label:<34}{seconds:>8.1f} s", flush=True)
+    print(f"{label:<34}{seconds:>8.1f} s  (cpu {_cpu_seconds() - cpu:.1f} s)", flush=True)
     return out, seconds
 
 

@@ -20,7 +20,10 @@ Range and bearing depend on the reference time; the claims that use them are eva
 (the contract, ``err_range``) and at the last sample t = T (``err_range_end``), one row each.
 The evaluations live in :mod:`constrained_tma.claims_sensitivity` (section III, figures 4, 5)
 and :mod:`constrained_tma.claims_constraints` (figures 6-9); this module holds the shared rules,
-the table access and the ratios.
+the table access and the ratios. While :func:`evaluate` runs, a solver's rows and ratios are
+made once and shared by the claims that read them (the ratios of one figure, mode and
+reference time enter up to four claims): 97 ratio tables -> 47 per report of ``ctma
+reproduce``'s six solvers.
 """
 
 from __future__ import annotations
@@ -111,8 +114,27 @@ def default_solver(tables: dict[str, pd.DataFrame]) -> str | None:
     return PAPER_SOLVER if PAPER_SOLVER in names else (names[0] if names else None)
 
 
+# While evaluate() runs: the rows and ratios its claims share, made once per solver (the same
+# (scenario, mode, reference) ratios enter up to four claims); None outside evaluate().
+_SHARED: dict | None = None
+
+
+def _shared(key: tuple, make):
+    """``make()``, once per ``key`` during :func:`evaluate`; an exception is not kept."""
+    if _SHARED is None:
+        return make()
+    if key not in _SHARED:
+        _SHARED[key] = make()
+    return _SHARED[key]
+
+
 def scenario_rows(tables: dict[str, pd.DataFrame], scenario: str, solver: str) -> pd.DataFrame:
     """The rows of one solver in the table of ``scenario``, at its one noise level."""
+    return _shared(("rows", id(tables.get(scenario)), scenario, solver),
+                   lambda: _scenario_rows(tables, scenario, solver))
+
+
+def _scenario_rows(tables: dict[str, pd.DataFrame], scenario: str, solver: str) -> pd.DataFrame:
     table = tables.get(scenario)
     if table is None or table.empty:
         raise NotEvaluated(f"no `{scenario}` table")
@@ -160,12 +182,14 @@ def _reference_columns(rows: pd.DataFrame, reference: str) -> dict[str, tuple[st
 def error_ratios(rows: pd.DataFrame, mode: str, reference: str = "start") -> pd.DataFrame:
     """Ratios constrained / unconstrained of mean |error| per (amplitude, frequency) and parameter
     (figures 6, 7), range and bearing at ``reference``; NaN where masked or no pair succeeded."""
+    return _shared(("ratios", id(rows), mode, reference), lambda: _error_ratios(rows, mode, reference))
+
+
+def _error_ratios(rows: pd.DataFrame, mode: str, reference: str) -> pd.DataFrame:
     if not (rows["mode"] == mode).any():
         raise NotEvaluated(f"no mode `{mode}` in `{rows['scenario'].iloc[0]}`")
     columns = _reference_columns(rows, reference)
-    ok = rows[rows["success"].astype(bool)]
-    keys = [k for k in ("amplitude", "frequency", "delay_std_s", "run") if k in ok.columns]
-    pairs = ok[ok["mode"] == UNCONSTRAINED].merge(ok[ok["mode"] == mode], on=keys, suffixes=("_unc", "_con"))
+    pairs = _shared(("pairs", id(rows), mode), lambda: _successful_pairs(rows, mode))
     group = [pairs["amplitude"], pairs["frequency"]]
     out = {}
     for p, (error, true_range) in columns.items():
@@ -177,6 +201,14 @@ def error_ratios(rows: pd.DataFrame, mode: str, reference: str = "start") -> pd.
             out[p] = (con / unc).where(unc > floor)
     grid = rows[["amplitude", "frequency"]].drop_duplicates().sort_values(["amplitude", "frequency"])
     return pd.DataFrame(out, columns=list(PARAMETERS)).reindex(pd.MultiIndex.from_frame(grid))
+
+
+def _successful_pairs(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
+    """Unconstrained and ``mode`` rows where both succeeded, joined on the realization (suffixes
+    ``_unc``, ``_con``): the same at every reference time."""
+    ok = rows[rows["success"].astype(bool)]
+    keys = [k for k in ("amplitude", "frequency", "delay_std_s", "run") if k in ok.columns]
+    return ok[ok["mode"] == UNCONSTRAINED].merge(ok[ok["mode"] == mode], on=keys, suffixes=("_unc", "_con"))
 
 
 # -- the table --------------------------------------------------------------------------------
@@ -194,10 +226,15 @@ def evaluate(tables: dict[str, pd.DataFrame], solver: str | None = None, scenari
     (default the built-in)."""
     from . import claims_constraints, claims_sensitivity
 
+    global _SHARED
     solver = solver or default_solver(tables)
     specs = [*claims_sensitivity.specs(tables, solver, scenarios or {}),
              *claims_constraints.specs(tables, solver)]
-    return [_guarded(*spec) for spec in specs]
+    outer, _SHARED = _SHARED, {}
+    try:
+        return [_guarded(*spec) for spec in specs]
+    finally:
+        _SHARED = outer
 
 
 def claims_frame(claims: list[Claim]) -> pd.DataFrame:

@@ -14,7 +14,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import constrained_tma as ctma
-from constrained_tma import figures, theory, uncertainty
+from constrained_tma import figure_save, figures, theory, uncertainty
 from constrained_tma.solvers import get_solver
 
 PARAMS = ("range", "bearing", "speed", "course")
@@ -514,14 +514,15 @@ def test_own_scenario_drawn_in_a_paper_layout(tables):
 
 
 def _recorded_savefig(monkeypatch) -> dict:
-    """Replace Figure.savefig by a recorder (path -> figure): naming tests need no rendering."""
+    """Replace the writing of a figure file by a recorder (path -> figure): naming tests need no rendering."""
     saved = {}
 
-    def record(fig, path, **kwargs):
+    def record(fig, path, fmt="png", **kwargs):
         saved[Path(path).name] = fig
         Path(path).write_bytes(b"")
 
     monkeypatch.setattr(Figure, "savefig", record)
+    monkeypatch.setattr(figure_save, "_save_figure", record)
     return saved
 
 
@@ -854,6 +855,39 @@ def test_save_figures_in_processes_draws_the_same_files_as_the_draw_functions(us
     assert [p.name for p in serial] == names
     for a, b in zip(serial, paths):
         assert np.array_equal(mpimg.imread(a), mpimg.imread(b)), a.name
+
+
+def test_png_files_are_the_pixels_of_savefig_whatever_was_drawn_before(tables, tmp_path):
+    """save_figures writes a PNG in one draw on a renderer shared by the figures of its size
+    (figure_save): each file must hold the pixels Figure.savefig gives the same figure alone,
+    whatever figures of that size and others the process drew before it."""
+    table = tables["fig6"]
+    drawers = [lambda: figures.draw_fig6a(table, "gauss-newton", theory=None),
+               lambda: figures.draw_panels("fig6b", table, ["gauss-newton"], theory=None),
+               lambda: figures.draw_fig6b(table, "gauss-newton", theory=None),
+               lambda: figures.draw_fig4(tables["fig4"], theory=None),
+               lambda: figures.draw_fig6a(table, "gauss-newton", theory=None)]
+    for i, draw in enumerate(drawers):
+        figure_save._save_figure(draw(), tmp_path / f"fast{i}.png", "png")
+        draw().savefig(tmp_path / f"savefig{i}.png", format="png")
+        fast, reference = mpimg.imread(tmp_path / f"fast{i}.png"), mpimg.imread(tmp_path / f"savefig{i}.png")
+        assert fast.shape == reference.shape and np.array_equal(fast, reference), i
+
+
+def test_parallel_jobs_are_whole_figures(user_table, tables):
+    """The pool draws one figure (its per-solver files and its panel, which share a prepared
+    part) per job: every file in exactly one job, the files of one figure in the same one."""
+    table = pd.concat([tables["fig6"], user_table.assign(scenario="mine")], ignore_index=True)
+    state = figure_save._SaveState(table, Path("."), "png", None, {})
+    jobs = figure_save._save_jobs(state, None, True)
+    groups = figure_save._figure_groups(jobs)
+    assert sorted(i for group in groups for i in group) == list(range(len(jobs)))
+    for group in groups:
+        stems = [jobs[i][0] for i in group]
+        head = stems[-1]                                       # the panel closes its figure
+        assert all(stem == head or stem.startswith(f"{head}_") for stem in stems), stems
+    panels = [g for g in groups if len(g) > 1]
+    assert figure_save._figure_cost([jobs[i] for i in panels[0]]) > figure_save._figure_cost([jobs[panels[0][0]]])
 
 
 @pytest.mark.parametrize("workers", [0, -1, 1.5, True, "2"])
