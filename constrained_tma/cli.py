@@ -22,6 +22,7 @@ Plain-text tables are :mod:`constrained_tma.cli_text`.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import math
 import sys
@@ -277,21 +278,37 @@ def cmd_reproduce(args) -> int:
     others = [s for s in every if s not in solvers]
     if others:
         say(f"note: {out_dir} also holds rows of {', '.join(others)}: reported beside {', '.join(solvers)}")
-    with warnings.catch_warnings(record=True) as caught:
+    by_name = {s.name: s for s in scenarios}
+    drawn: concurrent.futures.Future = concurrent.futures.Future()
+    with warnings.catch_warnings(record=True) as caught, concurrent.futures.ThreadPoolExecutor(1) as writer:
         warnings.simplefilter("always")
-        # The figures are independent files: drawn by a process per core (or per --workers).
-        paths = figures.save_figures(pd.concat(held.values(), ignore_index=True), out_dir, solvers=every,
-                                     scenarios={s.name: s for s in scenarios}, workers=_figure_workers(args))
-    figures_s = time.perf_counter() - tic - sweeps_s
+        # The figures are independent files: drawn by a process per core (or per --workers); the
+        # report is computed in this process meanwhile (a thread started once the workers are
+        # forked), and links the figures once they are drawn.
+        report_job = []
+
+        def start_report():
+            report_job.append(writer.submit(write_report, held, out_dir, drawn.result, scenarios=by_name))
+
+        try:
+            paths = figures.save_figures(pd.concat(held.values(), ignore_index=True), out_dir, solvers=every,
+                                         scenarios=by_name, workers=_figure_workers(args), meanwhile=start_report)
+        except BaseException as exc:
+            drawn.set_exception(exc)
+            raise
+        drawn.set_result(paths)
+        figures_s = time.perf_counter() - tic - sweeps_s
+        report = (report_job[0] if report_job else writer.submit(write_report, held, out_dir, paths,
+                                                                scenarios=by_name)).result()
     for warning in caught:
         say(f"note: {warning.message}")
-    report = write_report(held, out_dir, paths, scenarios={s.name: s for s in scenarios})
     rows = [[name, len(tables[name]), int((~tables[name]["success"]).sum()), seconds[name]] for name in tables]
     print(format_table(["scenario", "rows", "failed", "wall time [s]"], rows))
     shares = harness.time_shares(pd.concat(tables.values(), ignore_index=True))
     print(format_table(["solver", "solve time [s]", "share of solve time"],
                        [[name, float(r.solve_time_s), float(r.share)] for name, r in shares.iterrows()]))
-    print(f"sweeps {sweeps_s:.1f} s, figures {figures_s:.1f} s, total {time.perf_counter() - tic:.1f} s; "
+    print(f"sweeps {sweeps_s:.1f} s, figures {figures_s:.1f} s (the report computed meanwhile), "
+          f"total {time.perf_counter() - tic:.1f} s; "
           f"{len(paths)} figures and {report} in {out_dir}")
     return 0
 

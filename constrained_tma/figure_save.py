@@ -65,9 +65,11 @@ __all__ = ["save_all"]
 
 
 def save_all(table: pd.DataFrame, out_dir: Path, solvers, fmt: str, theory: str | None, scenarios: dict,
-             panels: bool, workers: int) -> list[Path]:
+             panels: bool, workers: int, meanwhile=None) -> list[Path]:
     """:func:`constrained_tma.figures.save_figures` once its arguments are checked (``theory``
-    is "auto" or None here); returns the written paths in file order."""
+    is "auto" or None here); returns the written paths in file order. ``meanwhile``: called with
+    no argument once every job is in the workers' hands (after the pool has forked them), so
+    that the caller works while they draw; after drawing when one process draws."""
     out_dir.mkdir(parents=True, exist_ok=True)
     state = _SaveState(table, out_dir, fmt, theory, scenarios)
     jobs = _save_jobs(state, solvers, panels)
@@ -84,12 +86,16 @@ def save_all(table: pd.DataFrame, out_dir: Path, solvers, fmt: str, theory: str 
         with concurrent.futures.ProcessPoolExecutor(min(workers, len(groups)), mp_context=context,
                                                     initializer=_start_worker, initargs=(state,)) as pool:
             futures = {pool.submit(_render_in_worker, [jobs[i] for i in group]): group for group in order}
+            if meanwhile is not None:
+                meanwhile()
             for future in concurrent.futures.as_completed(futures):
                 for i, outcome in zip(futures[future], future.result()):
                     outcomes[i] = outcome
     else:
         outcomes = [_render(state, job) for job in jobs]
         _RENDERERS.clear()  # a renderer holds its canvas' pixels: not kept past this call
+        if meanwhile is not None:
+            meanwhile()
     written = []
     for path, caught in outcomes:
         for message, category in caught:

@@ -318,7 +318,8 @@ def panel_stem(key: str, scenario: str | None = None, mode: str | None = None) -
 
 
 def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *, theory: bool = True,
-                 scenarios: dict[str, Scenario] | None = None, panels: bool = True, workers: int = 1) -> list[Path]:
+                 scenarios: dict[str, Scenario] | None = None, panels: bool = True, workers: int = 1,
+                 meanwhile=None) -> list[Path]:
     """Draw and save every figure whose scenario is in ``table``, and a generic ratio figure for
     every mode no paper figure draws.
 
@@ -338,6 +339,8 @@ def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *
     minima, theory overlays and title) is prepared once per process and reused for every
     solver's file and the panel. Warnings raised while drawing are re-issued here, in the
     order of the files, whichever process drew them (:mod:`~constrained_tma.figure_save`).
+    ``meanwhile``: a callable run in this process while the workers draw (after they have
+    started), or after drawing with one process: ``ctma reproduce`` starts its report there.
     """
     if fmt not in FORMATS:
         raise ValueError(f"fmt must be one of {FORMATS}, got {fmt!r}")
@@ -345,4 +348,5 @@ def save_figures(table: pd.DataFrame, out_dir, solvers=None, fmt: str = "png", *
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     from .figure_save import save_all  # imports this module: loaded on first use
 
-    return save_all(table, Path(out_dir), solvers, fmt, "auto" if theory else None, scenarios or {}, panels, workers)
+    return save_all(table, Path(out_dir), solvers, fmt, "auto" if theory else None, scenarios or {}, panels, workers,
+                    meanwhile)

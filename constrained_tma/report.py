@@ -265,8 +265,8 @@ def _report_scenario(name: str, table: pd.DataFrame, scenarios: dict) -> Scenari
     return scenario if name in scenarios or theory.describes(scenario, table) else None
 
 
-def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path,
-                      scenario: Scenario | None = None) -> list[str]:
+def _scenario_section(name: str, table: pd.DataFrame, scenario: Scenario | None = None) -> list[str]:
+    """A scenario's section of the report but its figure links."""
     summary = summarize(table)
     failed = failures(table)
     split = summary.columns.get_loc(f"RMS {PARAMETERS[0]} ({UNITS[PARAMETERS[0]]})")
@@ -287,15 +287,14 @@ def _scenario_section(name: str, table: pd.DataFrame, figures, out_dir: Path,
     if scenario is not None:
         lines += _efficiency_section(table, scenario)
     lines += monte_carlo_section(table)
-    if figures:
-        lines += ["### Figures", "", *_figure_links(figures, out_dir), ""]
     return lines
 
 
 def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
                  scenarios: dict[str, Scenario] | None = None) -> Path:
     """Write ``out_dir/report.md`` for the sweep tables keyed by scenario name; link the figures
-    (paths made relative to ``out_dir``). The tables of the paper's scenarios (``fig4`` ...
+    (paths made relative to ``out_dir``; ``figure_paths`` may be a callable returning them, called
+    once everything else is computed). The tables of the paper's scenarios (``fig4`` ...
     ``fig8``) give the "Paper claims" section (:mod:`constrained_tma.claims`); a table with
     several runs per grid point gets the Monte Carlo intervals; a table of a straight-array
     scenario gets an efficiency section, its bounds computed from ``scenarios[name]`` (default:
@@ -324,10 +323,14 @@ def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
              "(dimensionless: speed over S_max, range over its largest bound, angles over 1 deg; "
              "`constrained_tma.constraints`); 0 for the unconstrained mode.", ""]
     lines += claims_section(tables, scenarios)
-    groups = _figure_groups(figure_paths, tables)
-    for name, table in tables.items():
-        lines += _scenario_section(name, table, groups.pop(name, []), out_dir,
-                                   _report_scenario(name, table, scenarios or {}))
+    sections = {name: _scenario_section(name, table, _report_scenario(name, table, scenarios or {}))
+                for name, table in tables.items()}
+    # The figures are linked last: ``figure_paths`` may be a callable that waits for them to be
+    # drawn (``ctma reproduce`` computes the report while its workers draw).
+    groups = _figure_groups(figure_paths() if callable(figure_paths) else figure_paths, tables)
+    for name, section in sections.items():
+        figures = groups.pop(name, [])
+        lines += section + (["### Figures", "", *_figure_links(figures, out_dir), ""] if figures else [])
     leftover = [item for items in groups.values() for item in items]
     if leftover:
         lines += ["## Other figures", "", *_figure_links(leftover, out_dir), ""]

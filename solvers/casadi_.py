@@ -104,7 +104,13 @@ Phase one (option ``phase_one``, default True)
     of the ``crlb`` scenario, delay std 1e-7 s: 80 of 100 equality runs ran out of iterations
     there; run 0 now ends at the floor, 2.5e-9 relative lower in cost), it is solved once more
     in one phase from x0, and that result is kept if it succeeds (``extras["fallback"]`` says
-    so; counts add up).
+    so; counts add up). Phase two gets at most :data:`PHASE_TWO_MAX_ITERATIONS` (50) of
+    ``max_iterations``: where it converges it takes under 30 (181 equality solves of crlb, fig6,
+    fig7 with and without the known side and fig8: all but one under 30, one 124), while at the
+    low crlb noise levels a third of the runs still crawled to the 200-iteration limit before
+    the one-phase retry converged in ~15. On 60 crlb equality runs (delay std 1e-7, 1e-6,
+    1e-5 s) the budget of 50 left every cost and the mirror count (0) as they were and took
+    0.56 of the time (largest run 241 -> 91 iterations).
 
 Bound relaxation
     IPOPT relaxes every inequality by ``bound_relax_factor`` (1e-8) of its bound, so an
@@ -156,6 +162,8 @@ HESSIANS = ("exact", "gauss-newton")
 # A Gauss-Newton solve whose window-scaled state ends beyond this many times the start's ran off
 # to a stationary point at infinity (module docstring, Hessian) and is repeated with "exact".
 RUN_OFF = 1e3
+# Phase two's iteration budget (module docstring, Phase one): past it, one phase from x0.
+PHASE_TWO_MAX_ITERATIONS = 50
 # "Search_Direction_Becomes_Too_Small" counts as converged at a last iterate within these
 # (IPOPT's acceptable_tol, and its primal infeasibility on the dimensionless rows).
 ACCEPTABLE_DUAL, ACCEPTABLE_PRIMAL = 1e-6, 1e-8
@@ -306,7 +314,8 @@ def _phases(problem, x0, options) -> Outcome:
             phase_one, iterations = iterations, 0
         elif relaxed is not None:   # phase two: from next to the optimum, stops at the floor
             phase_one = iterations
-            second, second_lock = _instance(problem.samples, shape, options, floor=True)
+            budget = {**options, "max_iterations": min(options["max_iterations"], PHASE_TWO_MAX_ITERATIONS)}
+            second, second_lock = _instance(problem.samples, shape, budget, floor=True)
             with second_lock:
                 solution = second(x0=z0, p=p, lbg=lbg, ubg=ubg)
                 stats = second.stats()

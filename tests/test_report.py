@@ -179,6 +179,26 @@ def test_figure_links_are_relative_and_resolve(written):
     assert (path.parent / link).resolve() == outside.resolve()
 
 
+def test_figure_paths_given_late_give_the_same_report(written, tmp_path):
+    """``ctma reproduce`` hands the report a callable that waits for the figures: it is called
+    once, after everything else, and the report is the one the list of paths gives."""
+    path, table, inside, outside = written
+    calls = []
+
+    def late():
+        calls.append(1)
+        return [*inside, outside]
+
+    before = path.read_text()
+    again = report.write_report({"fig6": table}, path.parent, late)
+
+    def undated(text):
+        return [line for line in text.splitlines() if not line.startswith("| date (UTC)")]
+
+    assert calls == [1]
+    assert undated(again.read_text()) == undated(before)
+
+
 def test_modes_table_describes_whatever_constraints_a_mode_has(tmp_path):
     texts = {"unconstrained": "", "equality": "speed = 0.01 L/s",
              "mix": "speed in [0, 0.02] L/s; course in [350, 20] deg; range_at(6) >= 40 L; known side: offset_at(0) >= 0 L"}
