@@ -136,11 +136,15 @@ class BoundFunctional:
             return np.full((4, 4), np.nan)
         if self.kind == "norm":
             r = math.sqrt(r2)
-            hu = (np.eye(2) - np.outer(u, u) / r2) / r
+            hu = (_EYE2 - u[:, None] * u[None, :] / r2) / r      # np.outer's products
         else:
             a, b = u
             hu = DEG * np.array([[-2.0 * a * b, a * a - b * b], [a * a - b * b, 2.0 * a * b]]) / (r2 * r2)
         return self.matrix.T @ hu @ self.matrix
+
+
+_EYE2 = np.eye(2)
+_EYE2.setflags(write=False)
 
 
 def _relative_angle(u, center: float) -> float:

@@ -251,14 +251,14 @@ class _Iteration:
     def curvature(self, x, f, jac, index, grads, values) -> np.ndarray | None:
         """Rows ``C`` with ``C^T C`` the PSD part of ``(1/2) sum_i mu_i Hess q_i`` (module docstring)."""
         mu = -lstsq(grads.T, 2.0 * (jac.T @ f))
-        total = np.zeros((4, 4))
-        for i, mu_i in zip(index, mu):
+        total = np.zeros((4, 4))    # sum_i (mu_i / 2) Hess q_i over the rows that pull
+        for i, mu_i in zip(index, mu.tolist()):
             bound, q = self.bounds[i], values[i]
             if not bound.is_equality and (mu_i > 0.0) != (q > bound.upper):
                 continue  # the data do not pull against the violated side
             hessian = getattr(bound.q, "hessian", None)
             h = None if hessian is None else np.asarray(hessian(x), dtype=float)
-            if h is None or not np.isfinite(h).all():
+            if h is None or not math.isfinite(h.sum()) and not np.isfinite(h).all():
                 continue
             total += 0.5 * mu_i * h
         if not total.any():
@@ -270,8 +270,9 @@ class _Iteration:
         tangent = _IDENTITY - basis @ basis.T
         reduced = tangent @ total @ tangent
         weights, vectors = eigh(0.5 * (reduced + reduced.T))
-        keep = weights > 1e-12 * max(float(np.max(np.abs(weights))), 1e-300)
-        if not np.any(keep) or float(np.max(weights)) <= 0.0:
+        listed = weights.tolist()   # eigh's ascending order: the largest is the last
+        keep = weights > 1e-12 * max(max(map(abs, listed)), 1e-300)
+        if listed[-1] <= 0.0 or not keep[-1]:
             return None
         return np.sqrt(weights[keep])[:, None] * vectors[:, keep].T
 
