@@ -8,14 +8,10 @@ Wavefront-curvature fix of a perturbed array (section III)
     the paper's approximations (eqs. 3.5, 3.6, 3.8-3.12, 3.14). Units of the sensor spacing L
     throughout (``rho = R/L``, ``delta = d/L``), angles in radians, rates per second.
 
-Linearized least-squares bias
-    The first-order bias of the least-squares estimate of a Problem whose assumed array
-    differs from the true one: the Gauss-Newton step from the truth (:func:`linearized_bias`),
-    the paper's "smoothed" prediction.
-
-Cramer-Rao bounds
-    ``(J^T J)^-1`` and its speed-constrained counterpart (Stoica and Ng 1998), and standard
-    deviations of range, bearing, speed and course (:func:`crlb`, :func:`crlb_std`).
+Linearized least-squares bias and Cramer-Rao bounds (:mod:`.analysis_bounds`)
+    The first-order bias of the least-squares estimate when the assumed array differs from
+    the true one (:func:`linearized_bias`), and the unconstrained and speed-constrained
+    bounds with their standard deviations (:func:`crlb`, :func:`crlb_std`).
 
 Any presumed and true arrays (DESIGN section 3.1)
     Both take the arrays from the Problem: its delays were measured on the true array, its
