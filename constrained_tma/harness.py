@@ -47,10 +47,10 @@ from . import solvers as registry
 from .batch import solve_batch
 from .dispatch import solve
 from .executors import Executor, SerialExecutor
-from .metrics import PARAMETERS, is_mirror, known_side_state, polar_errors, polar_state
-from .result import Result, Status
-from .scenario import Case, Scenario, load_scenario
+from .result import Result
+from .scenario import Scenario, load_scenario
 from .storage import KEY, TABLE_VERSION, TableStore, to_frame
+from .table_rows import describe_constraints, noise_level, row, turn
 
 __all__ = ["Batch", "Realization", "batch_size", "check_solvers", "coarsen", "describe_constraints", "plan",
            "provenance", "realization_seed", "run_batch", "solve_realization", "solver_availability", "sort_table", "sweep",
@@ -60,11 +60,8 @@ __all__ = ["Batch", "Realization", "batch_size", "check_solvers", "coarsen", "de
 # batches in flight), and about four batches per worker so the load stays balanced.
 MAX_BATCH = 16
 BATCHES_PER_WORKER = 4
-_NAN4 = np.full(4, np.nan)
 # Solvers whose tasks of a batch are solved by one solve_batch call (a vectorized iteration).
 BATCHED = ("gauss-newton",)
-# Parameters that depend on the reference time; the table has them at t = 0 and at the end.
-END_PARAMETERS = ("range", "bearing")
 
 
 def realization_seed(seed: int, run: int) -> np.random.SeedSequence:
@@ -162,87 +159,7 @@ def batch_size(realizations: int, workers: int) -> int:
     return max(1, min(MAX_BATCH, math.ceil(realizations / (BATCHES_PER_WORKER * max(workers, 1)))))
 
 
-# -- one realization -> rows ----------------------------------------------------------------
-def _state(prefix: str, x) -> dict[str, float]:
-    return {f"{prefix}_{s}": float(v) for s, v in zip(("rx", "ry", "vx", "vy"), x)}
-
-
-def _finite(x) -> bool:
-    return bool(np.all(np.isfinite(x)))
-
-
-def _geometry_columns(x, truth, problem) -> dict:
-    """Estimate and truth as state and polar columns, signed errors (range and bearing at t = 0
-    and at the last sample, ``*_end``) and the mirror flag."""
-    have_x, have_truth = problem is not None and _finite(x), problem is not None and _finite(truth)
-    nan = dict.fromkeys(PARAMETERS, math.nan)
-    end = float(problem.times[-1]) if problem is not None else math.nan
-    est = polar_state(x, problem) if have_x else nan
-    true = polar_state(truth, problem) if have_truth else nan
-    true_end = polar_state(truth, problem, at=end) if have_truth else nan
-    err = err_end = nan
-    if have_x and have_truth:   # metrics.errors(x, truth, problem, at=...) from the polar states above
-        side_x = known_side_state(x, problem)
-        err = polar_errors(est if side_x is x else polar_state(side_x, problem), true)
-        err_end = polar_errors(polar_state(side_x, problem, at=end), true_end)
-    return {**_state("x", x), **_state("true", truth),
-            **{f"est_{p}": est[p] for p in PARAMETERS}, **{f"true_{p}": true[p] for p in PARAMETERS},
-            **{f"err_{p}": err[p] for p in PARAMETERS},
-            "mirror": bool(have_x and is_mirror(x, problem)),
-            **{f"true_{p}_end": true_end[p] for p in END_PARAMETERS},
-            **{f"err_{p}_end": err_end[p] for p in END_PARAMETERS}}
-
-
-def _scalar(value) -> float:
-    """A solver diagnostic as a float column; NaN if absent or not a number."""
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def _outcome_columns(result: Result | None, message: str) -> dict:
-    if result is None:  # refused or raised: nothing was solved
-        return {"success": False, "status": Status.SOLVER_ERROR.name, "message": message,
-                "iterations": 0, "evaluations": 0, "solve_time": math.nan, "cost": math.nan,
-                "max_violation": math.nan, "lambda": math.nan, "qp_iterations": math.nan}
-    return {"success": result.success, "status": result.status.name,
-            "message": result.message, "iterations": result.iterations, "evaluations": result.evaluations,
-            "solve_time": result.solve_time, "cost": result.cost, "max_violation": result.max_violation,
-            "lambda": _scalar(result.extras.get("lambda")),
-            "qp_iterations": _scalar(result.extras.get("qp_iterations"))}
-
-
-def _noise_level(scenario: Scenario, point: Realization) -> float:
-    return scenario.noise["delay_std_s"] if point.delay_std_s is None else float(point.delay_std_s)
-
-
-def _turn(scenario: Scenario, point: Realization) -> float:
-    return scenario.turns[0] if point.turn_deg is None else float(point.turn_deg)
-
-
-def describe_constraints(problem) -> str:
-    """A mode's constraints as the table's ``constraints`` column: ``"; "``-joined
-    :meth:`Constraint.describe` (absolute bounds in their units), ``""`` for none."""
-    return "; ".join(c.describe() for c in problem.constraints) if problem is not None else ""
-
-
-def _row(scenario: Scenario, point: Realization, seed: int, mode: str, solver: str, case: Case | None,
-         result: Result | None, message: str = "") -> dict:
-    problem = case.modes[mode] if case is not None else None
-    # speed_min/speed_max: the speed constraint's bounds (L/s; 0 / inf for a missing side), NaN without one
-    bounds = problem.speed_bounds if problem is not None and problem.speed_bounds else (math.nan, math.nan)
-    truth = case.truth if case is not None else _NAN4
-    x = result.x if result is not None else _NAN4
-    return {"scenario": scenario.name, "solver": solver, "mode": mode, "frequency": point.frequency,
-            "amplitude": point.amplitude, "delay_std_s": _noise_level(scenario, point),
-            "turn_deg": _turn(scenario, point), "run": point.run,
-            "seed": seed,
-            "phase_deg": case.phase_deg if case is not None else math.nan,
-            "speed_min": bounds[0], "speed_max": bounds[1], "constraints": describe_constraints(problem),
-            **_outcome_columns(result, message), **_geometry_columns(x, truth, problem)}
-
-
+# -- one realization -> rows (their columns: constrained_tma.table_rows) -------------------
 def _solve_task(problem, solver: str, options: dict) -> tuple[Result | None, str]:
     """(result, message) of one task; never raises."""
     try:
@@ -279,7 +196,7 @@ def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = 
     for k, point in enumerate(points):
         try:
             cases.append(scenario.realize(point.frequency, point.amplitude, seed=realization_seed(seed, point.run),
-                                          delay_std_s=_noise_level(scenario, point), turn_deg=_turn(scenario, point)))
+                                          delay_std_s=noise_level(scenario, point), turn_deg=turn(scenario, point)))
         except Exception as exc:  # every task of this point records why, and the sweep goes on
             cases.append(None)
             failures[k] = f"realization failed: {type(exc).__name__}: {exc}"
@@ -300,7 +217,7 @@ def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = 
                 result, message = solved[(k, mode, solver)]
             else:
                 result, message = _solve_task(case.modes[mode], solver, options.get(solver, {}))
-            rows.append(_row(scenario, point, seed, mode, solver, case, result, message))
+            rows.append(row(scenario, point, seed, mode, solver, case, result, message))
     return rows
 
 

@@ -36,29 +36,12 @@ Lambda schedule
     is realized lambda_i stops growing (values above the realizing one change nothing, as
     the paper notes).
 
-Curvature of the constraints (``curvature``, default on; not in the paper)
-    The slack row linearizes q and drops its curvature. Near an active bound the term the
-    Gauss-Newton model misses is ``(1/2) g^T (sum_i mu_i Hess q_i) g`` with ``mu_i`` the
-    constraint's multiplier in ``L = PI + sum_i mu_i q_i`` (the pull of the data against the
-    bound, which ``2 lambda_i b_i`` tends to). On figure 7a, where the rotation misfit pulls
-    hard against the speed circle, that term is large, and without it step halving crawls
-    along the circle (36 of 61 points ran out of iterations). The multipliers are estimated
-    from the data gradient, ``mu = -lstsq(A, 2 J^T f)`` over the rows present (A = their
-    gradients), each set to zero where its sign contradicts the violated side (mu >= 0 above
-    an upper bound, <= 0 below a lower one, free for an equality); the positive-semidefinite
-    part of ``(1/2) sum_i mu_i Hess q_i`` (its eigen-decomposition, positive eigenvalues
-    only) enters as extra least-squares rows ``sqrt(w) e^T`` with zero residual, so the step
-    is still one Householder QR. For speed it is the single row
-    ``sqrt(mu / 2S) [0, 0, t_x, t_y]``, t the unit tangent of the velocity.
-
-Second-order correction (``second_order_correction``, default on; not in the paper)
-    A step along a linearized bound leaves the curved constraint surface: across the tangent
-    of the speed circle the speed rises by ``|dv_t|^2 / 2S``. While slack rows are present,
-    each trial point of the halving is moved back onto the rows' linearized values,
-    ``q_i(trial) -> q_i(x) + grad q_i . (trial - x)``, by the least-norm Newton correction
-    ``d = A (A^T A)^-1 (q_lin - q(trial))`` with A the gradients at the trial point
-    (Fletcher's second-order correction). For a norm functional (speed, range) one such step
-    is exact: for speed it rescales the velocity, keeping the course.
+Curvature rows and second-order correction (``curvature``, ``second_order_correction``, default on)
+    Not in the paper; the maths is in :mod:`.gauss_newton_rows`. The curvature rows add the
+    positive-semidefinite part of the constraints' Lagrangian curvature in the tangent space
+    of the rows present as extra least-squares rows (for speed one row, ``sqrt(mu / 2S) [0,
+    0, t]``), so that step halving does not crawl along the curved bound; the correction
+    moves each trial point of the halving back onto the rows' linearized values.
 
 The paper's iteration
     ``slack="paper", curvature=False, second_order_correction=False``. Successes of 61 (median
@@ -107,14 +90,13 @@ from constrained_tma.result import Status
 from constrained_tma.tolerances import ON_BOUND_RTOL
 
 from .base import Outcome, Solver
-from .gauss_newton_linalg import back_substitution, eigh, householder_r, lstsq, qr_q, solve
+from .gauss_newton_linalg import back_substitution, householder_r
+from .gauss_newton_rows import curvature_rows, second_order_correction
 
 SLACKS = ("single-root", "paper")
 # A Gauss-Newton step this small relative to the state that still cannot decrease PI_c is at
 # round-off (the square root of the machine epsilon), not a stall.
 ROUND_OFF_STEP = float(np.sqrt(np.finfo(float).eps))
-_IDENTITY = np.eye(4)
-_IDENTITY.setflags(write=False)
 
 
 def paper_slack(q: float, lower: float, upper: float) -> tuple[float, float]:
@@ -248,48 +230,6 @@ class _Iteration:
             total += self.lam[i] * (t * t)
         return total, known
 
-    def curvature(self, x, f, jac, index, grads, values) -> np.ndarray | None:
-        """Rows ``C`` with ``C^T C`` the PSD part of ``(1/2) sum_i mu_i Hess q_i`` (module docstring)."""
-        mu = -lstsq(grads.T, 2.0 * (jac.T @ f))
-        total = np.zeros((4, 4))    # sum_i (mu_i / 2) Hess q_i over the rows that pull
-        for i, mu_i in zip(index, mu.tolist()):
-            bound, q = self.bounds[i], values[i]
-            if not bound.is_equality and (mu_i > 0.0) != (q > bound.upper):
-                continue  # the data do not pull against the violated side
-            hessian = getattr(bound.q, "hessian", None)
-            h = None if hessian is None else np.asarray(hessian(x), dtype=float)
-            if h is None or not math.isfinite(h.sum()) and not np.isfinite(h).all():
-                continue
-            total += 0.5 * mu_i * h
-        if not total.any():
-            return None
-        # Only the part in the tangent space of the rows present matters (their own rows fix the
-        # step across them); for an angle the tangent part is zero, since its level sets are
-        # rays, while its full Hessian is indefinite.
-        basis = qr_q(grads.T)
-        tangent = _IDENTITY - basis @ basis.T
-        reduced = tangent @ total @ tangent
-        weights, vectors = eigh(0.5 * (reduced + reduced.T))
-        listed = weights.tolist()   # eigh's ascending order: the largest is the last
-        keep = weights > 1e-12 * max(max(map(abs, listed)), 1e-300)
-        if listed[-1] <= 0.0 or not keep[-1]:
-            return None
-        return np.sqrt(weights[keep])[:, None] * vectors[:, keep].T
-
-    def correct(self, x, trial, index, grads, values):
-        """Second-order correction: move the trial point onto the rows' linearized values."""
-        targets = np.array([values[i] for i in index]) + grads @ (trial - x)
-        now = np.array([self.bounds[i].value(trial) for i in index])
-        at_trial = np.array([self.bounds[i].q.gradient(trial) for i in index], dtype=float)
-        if not (np.isfinite(at_trial).all() and np.isfinite(now).all()):
-            return trial
-        solution = solve(at_trial @ at_trial.T, targets - now)
-        if solution is None:    # a singular Gram matrix
-            return trial
-        shift = at_trial.T @ solution
-        self.corrections += 1
-        return trial + shift
-
     # -- the loop ---------------------------------------------------------------------------
     def feasible(self, values) -> bool:
         """Every constraint realized to ``feas_rtol`` of its scale (``values``: the q_i)."""
@@ -316,7 +256,7 @@ class _Iteration:
             index, slacks, rows, grads = self.slack_rows(x, f, values) if self.bounds else ([], None, None, None)
             extra = None
             if index and options["curvature"]:
-                extra = self.curvature(x, f, jac, index, grads, values)
+                extra = curvature_rows(self.bounds, x, f, jac, index, grads, values)
                 self.curvature_rows += int(extra is not None)
             # [system | rhs], rows ordered by weight: slack rows, data rows, curvature rows
             k, data = len(index), jac.shape[0]
@@ -349,7 +289,10 @@ class _Iteration:
             for _ in range(options["max_halvings"] + 1):
                 trial = x + z * step
                 if correct:
-                    trial = self.correct(x, trial, index, grads, values)
+                    corrected = second_order_correction(self.bounds, x, trial, index, grads, values)
+                    if corrected is not None:
+                        trial = corrected
+                        self.corrections += 1
                 f_trial, jac_trial = problem.residuals_and_jacobian(trial)
                 evaluations += 1
                 penalty, known = self.penalty(trial)

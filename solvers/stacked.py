@@ -2,8 +2,8 @@
 functionals of B same-shape problems at once, and the constraint rows of the Gauss-Newton
 iteration (multipliers, curvature rows, second-order correction), each computed with the same
 floating-point operations, in the same order, as the scalar code it mirrors
-(``Problem.residuals_and_jacobian``, ``BoundFunctional``, ``gauss_newton._Iteration``), so that
-each row of a stacked result equals the scalar result bit for bit. Small products go through
+(``Problem.residuals_and_jacobian``, ``BoundFunctional``, ``gauss_newton._Iteration``,
+``gauss_newton_rows``), so that each row of a stacked result equals the scalar result bit for bit. Small products go through
 ``numpy.matmul`` on stacks (the same BLAS call per matrix as the scalar ``@``) and the small
 factorizations through NumPy's stacked LAPACK gufuncs (``qr``, ``eigh``, ``solve``, and the
 gufunc behind ``lstsq``), which run the scalar call's LAPACK routine matrix by matrix.
@@ -190,8 +190,9 @@ def lstsq(a, b) -> np.ndarray:
 
 
 def curvature_rows(bounds, idx, x, f, jac, pattern, grads, values):
-    """``_Iteration.curvature`` of problems idx, which have the same slack rows present (the
-    constraints ``pattern``; their gradients (n, k, 4) and values, one (n,) array per constraint).
+    """``gauss_newton_rows.curvature_rows`` of problems idx, which have the same slack rows
+    present (the constraints ``pattern``; their gradients (n, k, 4) and values, one (n,) array
+    per constraint).
 
     Returns rows (n, 4, 4) and counts (n,): the first ``counts[j]`` rows of problem j are its
     curvature rows ``sqrt(w) e^T`` (0: none, the scalar's ``None``). Multipliers
@@ -232,8 +233,8 @@ def curvature_rows(bounds, idx, x, f, jac, pattern, grads, values):
 
 
 def second_order_correction(bounds, idx, x, trial, pattern, grads, values):
-    """``_Iteration.correct`` of problems idx with the same rows present (``pattern``, gradients
-    and values at x (n, k)): trial points moved onto the rows' linearized values by
+    """``gauss_newton_rows.second_order_correction`` of problems idx with the same rows present
+    (``pattern``, gradients and values at x (n, k)): trial points moved onto the rows' linearized values by
     ``d = A (A^T A)^-1 (q_lin - q(trial))``. Returns the trials and which were corrected (a
     non-finite gradient or value, or a singular Gram matrix, leaves a trial as it is)."""
     targets = values + np.matmul(grads, (trial - x)[:, :, None])[..., 0]

@@ -153,6 +153,7 @@ def test_paper_iteration_is_the_one_the_figure_7a_limitation_was_measured_with()
 def test_curvature_row_of_a_speed_bound_is_the_closed_form():
     """For speed, the PSD part of (mu/2) Hess S is the single row sqrt(mu / 2S) [0, 0, t]."""
     from constrained_tma.solvers.gauss_newton import GaussNewton, _Iteration
+    from constrained_tma.solvers.gauss_newton_rows import curvature_rows
 
     case = figure_scenario("rotation", 5e-3).realize(frequency=1.0)
     problem = case.modes["equality"]
@@ -161,7 +162,7 @@ def test_curvature_row_of_a_speed_bound_is_the_closed_form():
     iteration = _Iteration(problem, {**GaussNewton.defaults})
     values = iteration.values(x)
     index, _, _, grads = iteration.slack_rows(x, f, values)
-    rows = iteration.curvature(x, f, jac, index, grads, values)
+    rows = curvature_rows(problem.bounds, x, f, jac, index, grads, values)
     v = x[2:]
     s = float(np.hypot(*v))
     grad_s = np.array([0.0, 0.0, *(v / s)])
