@@ -22,7 +22,7 @@ set, mode and solver the median and total time, after/before and after/baseline 
 medians), and the correctness gate: the same status and the cost within 1e-9 relative (or an
 identical x) per problem, with the counts of identical x, iterations and evaluations.
 
-    python benchmarks/overhead_study.py [--before HEAD] [--sets fig8 fig6 fig7 catalogue crlb]
+    python benchmarks/overhead_study.py [--before 2221ead] [--sets fig8 fig6 fig7 catalogue crlb]
         [--runs 4] [--repeats 3] [--solvers scipy-slsqp sqp-box sqp-soc] [--ablate]
 """
 
@@ -163,7 +163,8 @@ def timed(fn, problem, x0):
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--before", default="HEAD", help="git revision of the old solvers ('none': skip)")
+    parser.add_argument("--before", default="2221ead", help="git revision of the old solvers (default: the last one "
+                        "before these changes; 'none': skip)")
     parser.add_argument("--sets", nargs="+", default=["fig8", "fig6", "fig7", "catalogue"])
     parser.add_argument("--runs", type=int, default=4, help="Monte Carlo runs per point (fig8: 30, crlb: 100)")
     parser.add_argument("--repeats", type=int, default=3)
