@@ -19,7 +19,8 @@ of sensors 1 and 3 (a point of the array axis) and ``n(t)`` the starboard normal
 from sensor 3 to sensor 1 (:func:`constrained_tma.geometry.array_frame`). A user writes
 :class:`Constraint` with an *unbound* functional (``speed()``, ``range_at(0.0)``); the
 Problem binds it to its own sample times and assumed sensors (:meth:`Functional.bind`) and
-solvers see only the bound :class:`Bound` records of ``problem.bounds``.
+solvers see only the bound :class:`Bound` records of ``problem.bounds`` (their functional:
+:class:`~constrained_tma.bound_functional.BoundFunctional`, re-exported here).
 
 Angular functionals
     An arc ``[lo, hi]`` in degrees may cross north (``[350, 20]``). It is evaluated on the
@@ -58,99 +59,13 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .bound_functional import BoundFunctional
 from .geometry import array_frame
 
 __all__ = [
     "Bound", "BoundFunctional", "Constraint", "Functional", "UserFunctional",
     "bearing_at", "course", "offset_at", "range_at", "speed",
 ]
-
-DEG = 180.0 / math.pi
-KINDS = ("norm", "angle", "linear")
-
-
-# -- bound functionals: what solvers evaluate ---------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class BoundFunctional:
-    """A functional of the state bound to one Problem: ``u = M x - c`` and one of three kinds.
-
-    ``norm``: ``|u|``; ``angle``: ``center + atan2(sin(a - center), cos(a - center))`` in
-    degrees with ``a = atan2(u_x, u_y)`` (clockwise from north); ``linear``: ``u`` (M is 1 x 4).
-    ``matrix`` and ``offset`` are public so that solvers can write the functional their own
-    way (CasADi expressions, cones).
-    """
-
-    name: str
-    kind: str
-    matrix: np.ndarray
-    offset: np.ndarray
-    unit: str
-    center: float = 0.0
-    scale_floor: float = 1.0
-
-    @property
-    def angular(self) -> bool:
-        return self.kind == "angle"
-
-    def affine(self, x) -> np.ndarray:
-        """``u = M x - c``."""
-        return self.matrix @ np.asarray(x, dtype=float) - self.offset
-
-    def value(self, x) -> float:
-        u = self.affine(x)
-        if self.kind == "norm":
-            a, b = float(u[0]), float(u[1])
-            return math.sqrt(a * a + b * b)   # as the stacked solve_batch computes it, bit for bit
-        if self.kind == "linear":
-            return float(u[0])
-        return self.center + _relative_angle(u, self.center)
-
-    def singular(self, x) -> bool:
-        """True where the gradient is undefined (``u = 0`` for norm and angle)."""
-        if self.kind == "linear":
-            return False
-        u = self.affine(x)
-        return u[0] == 0.0 and u[1] == 0.0
-
-    def gradient(self, x) -> np.ndarray:
-        """``dq/dx`` (4,); NaN at a singular point."""
-        if self.kind == "linear":
-            return self.matrix[0].copy()
-        u = self.affine(x)
-        r2 = u[0] * u[0] + u[1] * u[1]
-        if r2 == 0.0:
-            return np.full(4, np.nan)
-        if self.kind == "norm":
-            du = u / math.sqrt(r2)
-        else:  # d atan2(u_x, u_y) = (u_y, -u_x) / |u|^2, in degrees
-            du = DEG * np.array([u[1], -u[0]]) / r2
-        return du @ self.matrix
-
-    def hessian(self, x) -> np.ndarray:
-        """``d2q/dx2`` (4, 4); NaN at a singular point."""
-        if self.kind == "linear":
-            return np.zeros((4, 4))
-        u = self.affine(x)
-        r2 = u[0] * u[0] + u[1] * u[1]
-        if r2 == 0.0:
-            return np.full((4, 4), np.nan)
-        if self.kind == "norm":
-            r = math.sqrt(r2)
-            hu = (_EYE2 - u[:, None] * u[None, :] / r2) / r      # np.outer's products
-        else:
-            a, b = u
-            hu = DEG * np.array([[-2.0 * a * b, a * a - b * b], [a * a - b * b, 2.0 * a * b]]) / (r2 * r2)
-        return self.matrix.T @ hu @ self.matrix
-
-
-_EYE2 = np.eye(2)
-_EYE2.setflags(write=False)
-
-
-def _relative_angle(u, center: float) -> float:
-    """``wrap(atan2(u_x, u_y) - center)`` in degrees, in (-180, 180], smooth away from -180."""
-    c = math.radians(center)
-    return DEG * math.atan2(u[0] * math.cos(c) - u[1] * math.sin(c), u[0] * math.sin(c) + u[1] * math.cos(c))
 
 
 # -- unbound functionals: what users write --------------------------------------------------------
