@@ -140,11 +140,17 @@ def _paired_curves(rows, amplitude):
     return plus.loc[common], minus.loc[common]
 
 
-def _negative_shift(tables, solver):
-    rows = scenario_rows(tables, "fig4", solver)
+def _amplitude_pairs(tables, scenario: str, solver, pair: str):
+    """The rows of ``scenario`` and its amplitudes a with both +a and -a swept; NotEvaluated without."""
+    rows = scenario_rows(tables, scenario, solver)
     amplitudes = _paired_amplitudes(rows)
     if not amplitudes:
-        raise NotEvaluated("`fig4` has no amplitude pair +d, -d")
+        raise NotEvaluated(f"`{scenario}` has no amplitude pair {pair}")
+    return rows, amplitudes
+
+
+def _negative_shift(tables, solver):
+    rows, amplitudes = _amplitude_pairs(tables, "fig4", solver, "+d, -d")
     parts, moved, main_left = [], [], []
     for a in amplitudes:
         plus, minus = _paired_curves(rows, a)
@@ -165,10 +171,7 @@ def _negative_shift(tables, solver):
 
 
 def _rotation_mirror(tables, solver):
-    rows = scenario_rows(tables, "fig5", solver)
-    amplitudes = _paired_amplitudes(rows)
-    if not amplitudes:
-        raise NotEvaluated("`fig5` has no amplitude pair +theta0, -theta0")
+    rows, amplitudes = _amplitude_pairs(tables, "fig5", solver, "+theta0, -theta0")
     signed, magnitude, parts = [], [], []
     for a in amplitudes:
         plus, minus = _paired_curves(rows, a)

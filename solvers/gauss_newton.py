@@ -180,11 +180,9 @@ class _Iteration:
         self.halvings = self.corrections = self.curvature_rows = 0
 
     # -- the augmented system ----------------------------------------------------------------
-    def values(self, x, known=None) -> list[float]:
-        """``q_i(x)`` of every constraint; ``known``: some of them already (None elsewhere)."""
-        if known is None:
-            return [bound.value(x) for bound in self.bounds]
-        return [bound.value(x) if q is None else q for bound, q in zip(self.bounds, known)]
+    def values(self, x) -> list[float]:
+        """``q_i(x)`` of every constraint."""
+        return [bound.value(x) for bound in self.bounds]
 
     def slack_rows(self, x, f, values):
         """Rows present at x (``values``: every q_i there): (indices, slacks b, Jacobian rows
@@ -211,24 +209,18 @@ class _Iteration:
             grads.append(grad)
         return index, np.array(slacks), np.array(rows).reshape(-1, 4), np.array(grads).reshape(-1, 4)
 
-    def penalty(self, x, values=None) -> tuple[float, list]:
-        """``sum_i lambda_i min(b_i, 0)^2`` (paper) or ``sum_i lambda_i b_i^2`` (single root),
-        and the values q_i it took (None for the constraints without a lambda yet); ``values``:
-        every q_i at x, if known."""
+    def penalty(self, values) -> float:
+        """``sum_i lambda_i min(b_i, 0)^2`` (paper) or ``sum_i lambda_i b_i^2`` (single root) at
+        the point where the q_i are ``values``."""
         total = 0.0
-        known = [None] * len(self.bounds) if values is None else values
         if not self.lam.any():   # no constraint violated yet (or none at all)
-            return total, known
-        if values is None:
-            known = list(known)
+            return total
         for i in np.flatnonzero(self.lam):
             bound = self.bounds[i]
-            if values is None:
-                known[i] = bound.value(x)
-            b, _ = self.slack(known[i], bound.lower, bound.upper)
+            b, _ = self.slack(values[i], bound.lower, bound.upper)
             t = min(b, 0.0) if self.options["slack"] == "paper" else b
             total += self.lam[i] * (t * t)
-        return total, known
+        return total
 
     # -- the loop ---------------------------------------------------------------------------
     def feasible(self, values) -> bool:
@@ -269,7 +261,7 @@ class _Iteration:
                 if not (np.isfinite(aug[:k]).all() and np.isfinite(aug[k + data:]).all()):  # f, J: checked above
                     status, detail = Status.NUMERICAL_ERROR, "non-finite constraint rows"
                     break
-            merit = data_cost + self.penalty(x, values)[0]
+            merit = data_cost + self.penalty(values)
 
             factor = householder_r(aug)
             if not factor.diagonal()[:4].all():
@@ -295,8 +287,8 @@ class _Iteration:
                         self.corrections += 1
                 f_trial, jac_trial = problem.residuals_and_jacobian(trial)
                 evaluations += 1
-                penalty, known = self.penalty(trial)
-                merit_trial = float(f_trial @ f_trial) + penalty
+                trial_values = self.values(trial)
+                merit_trial = float(f_trial @ f_trial) + self.penalty(trial_values)
                 if np.isfinite(merit_trial) and merit_trial < merit:
                     accepted = True
                     break
@@ -315,7 +307,7 @@ class _Iteration:
             change = (merit - merit_trial) / merit if merit > 0 else 0.0
             step_norm = _norm(trial - x)
             x, f, jac = trial, f_trial, jac_trial
-            values = self.values(x, known)
+            values = trial_values
             feasible = self.feasible(values)
             if not feasible:
                 if self.grow(values):

@@ -102,6 +102,12 @@ def affine(constraint, problem):
     return M, a2.copy()
 
 
+def _mapped(constraint, problem, x) -> tuple[np.ndarray, np.ndarray]:
+    """``M`` and ``u = M x - c`` of a built-in functional at x."""
+    M, c = affine(constraint, problem)
+    return M, M @ np.asarray(x, dtype=float) - c
+
+
 def angular(constraint) -> bool:
     return _family(constraint) in ("course", "bearing")
 
@@ -110,8 +116,7 @@ def value(constraint, problem, x) -> float:
     """The functional's value; angles in [0, 360)."""
     if _family(constraint) == "user":
         return _user(constraint, "value", x)
-    M, c = affine(constraint, problem)
-    u = M @ np.asarray(x, dtype=float) - c
+    M, u = _mapped(constraint, problem, x)
     if _family(constraint) == "offset":
         return float(u[0])
     if angular(constraint):
@@ -147,8 +152,7 @@ def limits(constraint) -> tuple[float, float]:
 def gradient(constraint, problem, x) -> np.ndarray:
     if _family(constraint) == "user":
         return _user(constraint, "gradient", x)
-    M, c = affine(constraint, problem)
-    u = M @ np.asarray(x, dtype=float) - c
+    M, u = _mapped(constraint, problem, x)
     if _family(constraint) == "offset":
         return M[0].copy()
     r2 = u @ u
@@ -160,8 +164,7 @@ def gradient(constraint, problem, x) -> np.ndarray:
 def hessian(constraint, problem, x) -> np.ndarray:
     if _family(constraint) == "user":
         return _user(constraint, "hessian", x)
-    M, c = affine(constraint, problem)
-    u = M @ np.asarray(x, dtype=float) - c
+    M, u = _mapped(constraint, problem, x)
     if _family(constraint) == "offset":
         return np.zeros((4, 4))
     r2 = u @ u
