@@ -62,6 +62,7 @@ from constrained_tma.tolerances import ON_BOUND_RTOL
 from .base import Outcome
 from .gauss_newton import ROUND_OFF_STEP
 from .gauss_newton_linalg import back_substitution, householder_r
+from .stacked_kernels import gather_system
 from .stacked import StackedBound, StackedData, curvature_rows, dots, second_order_correction, squares
 
 _DIAGONAL = np.arange(4)
@@ -292,8 +293,7 @@ class _BatchIteration:
                 if where.size == n:
                     aug[:, k:k + data, :4], aug[:, k:k + data, 4] = jac, f
                 else:   # gather straight into the system
-                    np.take(jac, where, axis=0, out=aug[:, k:k + data, :4], mode="clip")
-                    np.take(f, where, axis=0, out=aug[:, k:k + data, 4], mode="clip")
+                    gather_system(aug, k, where, f, jac)
                 if k:
                     for j, i in enumerate(present):
                         aug[:, j, :4], aug[:, j, 4] = rows[i][3][where], rows[i][2][where]

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from constrained_tma.measurement import distance
+from .stacked_kernels import residuals_and_jacobian
 
 DEG = 180.0 / math.pi
 
@@ -40,9 +40,8 @@ def squares(v) -> np.ndarray:
 class StackedData:
     """Times (B, N), delays (B, N, 2), assumed sensors (B, N, 3, 2), sigma and c (B,).
 
-    The sensors are kept as east and north components (B, N, 3) so that every step below runs
-    over contiguous arrays; the arithmetic is ``Problem.residuals_and_jacobian``'s, operation by
-    operation (``-(a - b) / w`` is written ``(b - a) / w``, the same number in IEEE arithmetic).
+    The sensors are kept as east and north components (B, N, 3), contiguous, as the compiled
+    kernel reads them.
     """
 
     def __init__(self, problems):
@@ -56,31 +55,12 @@ class StackedData:
         self.weight = self.sound_speed * self.sigma
         self.residual_count = 2 * self.times.shape[1]
 
-    def _take(self, idx, *arrays):
-        return arrays if len(idx) == self.size else tuple(a[idx] for a in arrays)
-
     def residuals_and_jacobian(self, idx, x) -> tuple[np.ndarray, np.ndarray]:
-        """``Problem.residuals_and_jacobian`` of problems ``idx`` (sorted, distinct) at states
-        ``x``: (n, 2N) and (n, 2N, 4)."""
-        times, delays, east, north, c, sigma, weight = self._take(
-            idx, self.times, self.delays, self.east, self.north, self.sound_speed, self.sigma, self.weight)
-        n, samples = times.shape
-        dx = x[:, 0, None] + times * x[:, 2, None]       # contact position r(t_k) = r(0) + v t_k
-        dy = x[:, 1, None] + times * x[:, 3, None]
-        dx = dx[:, :, None] - east
-        dy = dy[:, :, None] - north
-        dist = distance(dx, dy)
-        with np.errstate(invalid="ignore", divide="ignore"):  # a contact on a sensor: NaN, caught by the loop
-            np.divide(dx, dist, out=dx)                   # rho, the unit vectors toward the contact
-            np.divide(dy, dist, out=dy)
-        f = (delays - (dist[:, :, 1:] - dist[:, :, :-1]) / c[:, None, None]) / sigma[:, None, None]
-        jac = np.empty((n, samples, 2, 4))
-        w, t = weight[:, None, None], times[:, :, None]
-        for col, rho in ((0, dx), (1, dy)):
-            np.subtract(rho[:, :, :-1], rho[:, :, 1:], out=jac[..., col])
-            np.divide(jac[..., col], w, out=jac[..., col])
-            np.multiply(jac[..., col], t, out=jac[..., col + 2])
-        return f.reshape(n, -1), jac.reshape(n, -1, 4)
+        """``Problem.residuals_and_jacobian`` of problems ``idx`` (distinct) at states ``x``:
+        (n, 2N) and (n, 2N, 4), by the compiled kernel of :mod:`solvers.stacked_kernels` (the
+        same operations in the same order, one pass per problem)."""
+        return residuals_and_jacobian(idx, x, self.times, self.delays, self.east, self.north,
+                                      self.sound_speed, self.sigma, self.weight)
 
 
 class StackedBound:
