@@ -21,10 +21,11 @@ First of all, the goals of issue 11 (``--goals`` prints only these): on the figu
 gauss-newton and ipopt against what a user would write with SciPy (:mod:`user_scipy`, timed in
 the same run, interleaved case by case): ``least_squares(method="trf")`` with the analytic
 Jacobian for the unconstrained mode, SLSQP in whitened variables with the speed bound on S^2
-for the equality; each row with the largest relative cost gap to the baseline's optimum. Then
-the Monte Carlo throughput of ``solve_batch`` at B = 100, 1,000 and 10,000 fig8 problems (a mix
-of the unconstrained and equality modes, :mod:`bench_batch`) against ``solve`` one at a time in
-the same run and against the issue's 1,200 problems/s, how its time grows with B (the exponent
+for the equality; each row with the largest relative cost gap to the baseline's optimum
+(gauss-newton also with ``kernel="python"``, the Python loop, for comparison). Then the Monte
+Carlo throughput of ``solve_batch`` at B = 100, 1,000 and 10,000 fig8 problems (a mix of the
+unconstrained and equality modes, :mod:`bench_batch`) against ``solve`` one at a time in the
+same run (the compiled loop, and the Python loop) and against the issue's 1,200 problems/s, how its time grows with B (the exponent
 of a log-log fit) and with the samples N (:func:`bench_batch.growth_with_n`); and the wall time
 of ``ctma reproduce`` as a user runs it (``--no-reproduce`` skips it; its phases:
 ``benchmarks/bench_reproduce.py``).
@@ -154,11 +155,13 @@ def ipopt_overhead(scenario):
           f"compiled evaluations {'on (CTMA_IPOPT_COMPILE=1; a cached library builds at once)' if compiled else 'off'}")
 
 
-GOALS = (  # (solver, mode, baseline, goal ratio) of issue 11
-    ("gauss-newton", "unconstrained", "least_squares", 0.5),
-    ("gauss-newton", "equality", "SLSQP", 0.25),
-    ("ipopt", "equality", "SLSQP", 0.5),
-    ("ipopt", "unconstrained", "least_squares", 1.5),
+GOALS = (  # (solver, options, mode, baseline, goal ratio) of issue 11; goal None: for comparison
+    ("gauss-newton", {}, "unconstrained", "least_squares", 0.5),
+    ("gauss-newton", {"kernel": "python"}, "unconstrained", "least_squares", None),
+    ("gauss-newton", {}, "equality", "SLSQP", 0.25),
+    ("gauss-newton", {"kernel": "python"}, "equality", "SLSQP", None),
+    ("ipopt", {}, "equality", "SLSQP", 0.5),
+    ("ipopt", {}, "unconstrained", "least_squares", 1.5),
 )
 ISSUE_THROUGHPUT = 1200.0   # problems/s one at a time when issue 11 was filed
 
@@ -172,28 +175,28 @@ def baseline(problem, kind: str):
 def goal_table(cases, repeats, solvers):
     """The per-solve rows of issue 11's table (module docstring)."""
     rows = [g for g in GOALS if g[0] in solvers]
-    times = {g: ([], [], []) for g in rows}
+    times = {k: ([], [], []) for k in range(len(rows))}
     for case in cases:
-        for g in rows:
-            name, mode, kind, _ = g
+        for k, (name, options, mode, kind, _) in enumerate(rows):
             problem = case.modes[mode]
             (x, base_cost), t_base = fastest(lambda: baseline(problem, kind), repeats)
-            res, t = fastest(lambda: ctma.solve(problem, name), repeats)
-            ours, base, gap = times[g]
+            res, t = fastest(lambda: ctma.solve(problem, name, **options), repeats)
+            ours, base, gap = times[k]
             ours.append(t)
             base.append(t_base)
             gap.append((res.cost - base_cost) / base_cost)
     print(f"issue 11 goals, figure-6 grid ({len(cases)} frequencies), fastest of {repeats}, interleaved")
-    print(f"{'solver':<14}{'mode':<15}{'vs the user':<15}{'ms':>7}{'user ms':>9}{'ratio':>7}{'goal':>7}"
+    print(f"{'solver':<28}{'mode':<15}{'vs the user':<15}{'ms':>7}{'user ms':>9}{'ratio':>7}{'goal':>7}"
           f"{'met':>5}{'cost gap (max, min)':>24}")
-    for g in rows:
-        name, mode, kind, goal = g
-        ours, base, gap = times[g]
+    for k, (name, options, mode, kind, goal) in enumerate(rows):
+        ours, base, gap = times[k]
         ratio = statistics.median(ours) / statistics.median(base)
-        print(f"{name:<14}{mode:<15}{kind:<15}{statistics.median(ours) * 1e3:>7.2f}"
-              f"{statistics.median(base) * 1e3:>9.2f}{ratio:>7.2f}{goal:>7.2f}{'yes' if ratio <= goal else 'no':>5}"
+        label = name + "".join(f" {key}={value}" for key, value in options.items())
+        met = "-" if goal is None else "yes" if ratio <= goal else "no"
+        print(f"{label:<28}{mode:<15}{kind:<15}{statistics.median(ours) * 1e3:>7.2f}"
+              f"{statistics.median(base) * 1e3:>9.2f}{ratio:>7.2f}{'-' if goal is None else f'{goal:.2f}':>7}{met:>5}"
               f"{f'{max(gap):+.1e}, {min(gap):+.1e}':>24}")
-    print("(cost gap: (ours - user's) / user's; negative: ours lower)")
+    print("(cost gap: (ours - user's) / user's; negative: ours lower; kernel=python: the Python loop, for comparison)")
 
 
 def throughput_table(sizes, loop_count):
@@ -204,10 +207,14 @@ def throughput_table(sizes, loop_count):
     mixed = [p for pair in zip(pool["unconstrained"], pool["equality"]) for p in pair]
     loop, loop_time = bench_batch.timed(lambda: [ctma.solve(p) for p in mixed[:loop_count]])
     loop_rate = loop_count / loop_time
+    _, python_time = bench_batch.timed(lambda: [ctma.solve(p, kernel="python") for p in mixed[:loop_count]])
+    python_rate = loop_count / python_time
     print(f"\nMonte Carlo throughput, gauss-newton, fig8 problems (N = {mixed[0].samples}), unconstrained and "
           f"equality alternating; CPU time, fastest of {bench_batch.REPEATS}")
-    print(f"one at a time: {loop_rate:.0f} problems/s ({loop_count} problems)")
-    print(f"{'B':>7}{'batch p/s':>11}{'vs loop':>9}{'vs 1,200':>10}{'us/problem':>12}{'equal to solve':>16}")
+    print(f"one at a time ({loop_count} problems): solve {loop_rate:.0f} problems/s (the compiled loop), "
+          f"solve(kernel='python') {python_rate:.0f} problems/s (the Python loop); issue 11: {ISSUE_THROUGHPUT:.0f}")
+    print(f"{'B':>7}{'batch p/s':>11}{'vs solve':>10}{'vs python':>11}{'vs 1,200':>10}{'us/problem':>12}"
+          f"{'equal to solve':>16}")
     times = []
     for size in sizes:
         batch, batch_time = bench_batch.timed(lambda: ctma.solve_batch(mixed[:size]))
@@ -215,7 +222,7 @@ def throughput_table(sizes, loop_count):
         checked = min(size, loop_count)
         equal = sum(bench_batch.same(b, s) for b, s in zip(batch[:checked], loop[:checked]))
         rate = size / batch_time
-        print(f"{size:>7}{rate:>11.0f}{rate / loop_rate:>9.1f}{rate / ISSUE_THROUGHPUT:>10.1f}"
+        print(f"{size:>7}{rate:>11.0f}{rate / loop_rate:>10.1f}{rate / python_rate:>11.1f}{rate / ISSUE_THROUGHPUT:>10.1f}"
               f"{batch_time / size * 1e6:>12.0f}{f'{equal}/{checked}':>16}")
     if len(sizes) > 1:
         power = np.polyfit(np.log(sizes), np.log(times), 1)[0]

@@ -70,7 +70,7 @@ def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras
     from its stacked ones, bit for bit the same number); only used where x is finite."""
     x = np.array(x, dtype=float)
     extras = dict(extras)
-    if np.all(np.isfinite(x)):
+    if all(map(math.isfinite, x.tolist())):
         violations = problem.violations(x) if problem.constraints else None
         cost = problem.cost(x) if cost is None else float(cost)
         violation = problem.max_violation(x, violations)

@@ -83,6 +83,7 @@ largest multiplier weight), ``lambdas`` (per label), ``lambda_initial`` (per lab
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -94,6 +95,7 @@ from .gauss_newton_linalg import back_substitution, householder_r
 from .gauss_newton_rows import curvature_rows, second_order_correction
 
 SLACKS = ("single-root", "paper")
+KERNELS = ("compiled", "python")
 # A Gauss-Newton step this small relative to the state that still cannot decrease PI_c is at
 # round-off (the square root of the machine epsilon), not a stall.
 ROUND_OFF_STEP = float(np.sqrt(np.finfo(float).eps))
@@ -140,6 +142,7 @@ class GaussNewton(Solver):
         "slack": "single-root",
         "curvature": True,
         "second_order_correction": True,
+        "kernel": "compiled",
     }
 
     def check(self, problem, options) -> None:
@@ -153,6 +156,9 @@ class GaussNewton(Solver):
         if options["slack"] not in SLACKS:
             raise ValueError(f"gauss-newton: slack must be one of {', '.join(map(repr, SLACKS))}, "
                              f"got {options['slack']!r}")
+        if options["kernel"] not in KERNELS:
+            raise ValueError(f"gauss-newton: kernel must be one of {', '.join(map(repr, KERNELS))}, "
+                             f"got {options['kernel']!r}")
         for key in ("curvature", "second_order_correction"):
             if not isinstance(options[key], bool):
                 raise ValueError(f"gauss-newton: {key} must be true or false, got {options[key]!r}")
@@ -164,6 +170,15 @@ class GaussNewton(Solver):
                 raise ValueError(f"gauss-newton: constraint {bound.label!r} needs value and gradient callables")
 
     def run(self, problem, x0, options) -> Outcome:
+        if options["kernel"] == "compiled":
+            from . import gauss_newton_batch    # numba's import, once the compiled loop is used
+
+            if gauss_newton_batch.stack_key(problem) is not None:
+                try:
+                    return gauss_newton_batch.run([problem], x0[None, :], options)[0]
+                except Exception as exc:    # a fault of the compiled loop: the Python loop decides
+                    warnings.warn(f"gauss-newton: the compiled loop failed ({type(exc).__name__}: {exc}); "
+                                  f"solving with the Python loop", RuntimeWarning, stacklevel=2)
         return _Iteration(problem, options).run(x0)
 
 

@@ -227,27 +227,30 @@ def test_user_functional_is_solved_one_at_a_time():
     check_batch(problems, "user")
 
 
-def test_problems_handed_back_are_solved_by_solve(monkeypatch):
-    """The vectorized loop hands back a problem (None: a scalar exception path) or raises: those
-    problems are solved by ``solve``, the others keep the stacked outcome."""
+def test_a_failing_compiled_loop_hands_its_stack_to_the_python_loop(monkeypatch):
+    """The compiled loop raises (a fault of numba or of the kernel): the stack's problems are
+    solved by the Python loop, with a warning, and ``solve`` falls back the same way."""
     from constrained_tma.solvers import gauss_newton_batch
 
     problems = list(monte_carlo())[:6]
-    single = [ctma.solve(p) for p in problems]
-    run = gauss_newton_batch.run
-
-    def hand_back_first(batch, x0, options):
-        return [None, *run(batch, x0, options)[1:]]
-
-    monkeypatch.setattr(gauss_newton_batch, "run", hand_back_first)
-    assert_same(solve_batch(problems), single, "handed back")
+    python = [ctma.solve(p, kernel="python") for p in problems]
 
     def fail(batch, x0, options):
         raise RuntimeError("boom")
 
     monkeypatch.setattr(gauss_newton_batch, "run", fail)
-    with pytest.warns(RuntimeWarning, match="one at a time"):
-        assert_same(solve_batch(problems), single, "raised")
+    with pytest.warns(RuntimeWarning, match="Python loop"):
+        assert_same(solve_batch(problems), python, "raised")
+    with pytest.warns(RuntimeWarning, match="Python loop"):
+        assert_same([ctma.solve(p) for p in problems], python, "raised in solve")
+
+
+def test_python_kernel_is_solved_one_at_a_time(monkeypatch):
+    from constrained_tma.solvers import gauss_newton_batch
+
+    problems = list(monte_carlo())[:3]
+    monkeypatch.setattr(gauss_newton_batch, "run", None)     # never called
+    assert_same(solve_batch(problems, kernel="python"), [ctma.solve(p, kernel="python") for p in problems])
 
 
 def test_solve_time_is_the_stack_time_shared():

@@ -32,7 +32,7 @@ BAD = {  # solver -> option -> bad values; every option of every solver's defaul
         "max_iterations": ITERATION_LIMIT, "rtol": POSITIVE, "xtol": POSITIVE, "feas_rtol": POSITIVE,
         "lambda_init": POSITIVE, "lambda_growth": FACTOR_AT_LEAST_ONE, "lambda_cap": FACTOR_AT_LEAST_ONE,
         "max_halvings": [-1, 2.5, True, "40", None], "slack": ["paper-ish", "", 1, None],
-        "curvature": BOOL, "second_order_correction": BOOL,
+        "curvature": BOOL, "second_order_correction": BOOL, "kernel": ["numba", "", 1, None],
     },
     "ipopt": {
         "max_iterations": ITERATION_LIMIT, "tol": POSITIVE, "hessian": ["bfgs", "", 1, None],
