@@ -93,6 +93,18 @@ def _init_worker(parent: int) -> None:
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-parent").start()
 
 
+def _compile_here_first() -> None:
+    """The compiled Gauss-Newton loop, compiled (or loaded from numba's cache) before workers are
+    spawned, so that they load it instead of each compiling it on a machine's first run. Any
+    failure is left to the workers, which fall back to the Python loop with a warning."""
+    try:
+        from .solvers import gauss_newton_batch
+
+        gauss_newton_batch.warm_up()
+    except Exception:
+        pass
+
+
 class ProcessExecutor(Executor):
     """A local pool of ``workers`` processes (default: the number of cores).
 
@@ -109,6 +121,8 @@ class ProcessExecutor(Executor):
         if self._pool is None:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
+
+            _compile_here_first()
 
             self._pool = ProcessPoolExecutor(max_workers=self.workers, initializer=_init_worker,
                                              initargs=(os.getpid(),), mp_context=multiprocessing.get_context("spawn"))

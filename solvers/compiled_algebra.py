@@ -347,7 +347,7 @@ def basis_and_multipliers(grads, count, rhs, basis, mu):  # pragma: no cover
     r = np.zeros((4, 4))     # R of A = Q R over the independent columns
     kept = np.zeros(4, dtype=np.int64)
     coef = np.empty(4)
-    rank = 0
+    rank = np.int64(0)
     for j in range(count):
         v0, v1, v2, v3 = grads[j, 0], grads[j, 1], grads[j, 2], grads[j, 3]
         size = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3)

@@ -73,6 +73,12 @@ Stopping
     Jacobian or constraint rows, an exactly zero diagonal entry of U, or a non-finite step
     (checked here, so that no numerical failure raises).
 
+Two implementations (``kernel``)
+    ``"compiled"`` (default): for a Problem whose constraints are built-in functionals, this
+    loop compiled by numba (:mod:`.gauss_newton_compiled`, statement for statement this one;
+    it agrees with it to round-off); ``"python"``: the ``_Iteration`` below, which also solves
+    every Problem with a user-written functional.
+
 ``iterations`` counts accepted Gauss-Newton steps; ``evaluations`` counts residual
 evaluations (each trial point of the halving, plus the start). ``extras``: ``lambda`` (the
 largest multiplier weight), ``lambdas`` (per label), ``lambda_initial`` (per label),

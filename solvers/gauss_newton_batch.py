@@ -90,3 +90,22 @@ def _outcome(problem, x, counts, lam, lam0, on_bound, cost, options) -> Outcome:
         extras["detail"] = DETAIL[detail].format(max_halvings=options["max_halvings"])
     return Outcome(x=x.copy(), status=_STATUS[status], iterations=iterations, evaluations=evaluations,
                    extras=extras, cost=float(cost))   # cost: problem.cost(x), bit for bit
+
+
+def warm_up() -> None:
+    """Compile the loop in this process, or load it from numba's cache: a pool's parent calls this
+    before it starts its workers, so that on a machine's first run they find the machine code
+    cached instead of each compiling it (about 10 s of CPU time per process)."""
+    samples, m = 3, 1
+    sensors = np.zeros((1, samples, 3, 2))
+    sensors[..., 0] = [-1.0, 0.0, 1.0]
+    data = (np.arange(samples, dtype=float)[None, :], np.zeros((1, samples, 2)), sensors,
+            np.ones(1), np.ones(1), np.ones(1))
+    matrix = np.zeros((1, m, 2, 4))
+    matrix[0, 0, 0, 2] = matrix[0, 0, 1, 3] = 1.0      # speed
+    lower = upper = np.ones((1, m))
+    cons = (np.zeros(m, dtype=np.int64), matrix, np.zeros((1, m, 2)), np.zeros((1, m)), np.ones((1, m)),
+            np.zeros((1, m)), lower, upper, np.ones((1, m)), lower == upper)
+    from .gauss_newton import GaussNewton
+
+    solve_stack(np.array([[5.0, 5.0, 0.0, 0.0]]), data, cons, GaussNewton.defaults)

@@ -209,7 +209,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
         if not ok:
             status, detail = _NUMERICAL, 1
             break
-        k = 0   # slack rows present at x; lambda starts at a first violation
+        k = np.int64(0)     # slack rows present at x (an int64, not the literal 0: one compilation)
         for i in range(m):
             b, kk = _slack(values[i], lower[p, i], upper[p, i], paper)
             if not (b < 0.0 if paper else b != 0.0):
@@ -225,7 +225,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
                 slack_rows[k, c] = root * kk * grads[k, c]
             slack_rhs[k] = root * b
             k += 1
-        extras = 0
+        extras = np.int64(0)
         if k and curvature:
             extras = _curvature_rows(p, cons, x, fj, rows_data, index, k, grads, values, extra)
             curved += extras > 0
@@ -234,7 +234,9 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
             for c in range(4):
                 aug[r, c] = slack_rows[r, c]
             aug[r, 4] = slack_rhs[r]
-        aug[k:k + rows_data] = fj
+        for r in range(rows_data):
+            for c in range(5):
+                aug[k + r, c] = fj[r, c]
         for r in range(extras):
             for c in range(4):
                 aug[k + rows_data + r, c] = extra[r, c]

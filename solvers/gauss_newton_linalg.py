@@ -10,8 +10,8 @@ functions here call numpy's own LAPACK gufuncs directly: the same routines on th
 the same numbers (checked when the module is imported, which otherwise falls back to
 ``np.linalg``). Their inputs are finite (the loop checks them), where LAPACK does not fail.
 
-Both the scalar loop and the stacked one (:mod:`solvers.gauss_newton_batch`) call these, the
-latter on (B, ...) stacks, which the gufuncs factor matrix by matrix exactly as one alone.
+The Python loop (``kernel="python"``, :mod:`solvers.gauss_newton`) calls these; the compiled
+loop has its own (:mod:`solvers.compiled_algebra`).
 """
 
 from __future__ import annotations
