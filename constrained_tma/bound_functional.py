@@ -5,8 +5,7 @@ the singular points, re-exports it).
 Each is an affine map ``u = M x - c`` of the state and one of three kinds: ``norm`` (``|u|``),
 ``angle`` (the direction of u in degrees, clockwise from north, on the branch centred at
 ``center``) and ``linear`` (``u``, M 1 x 4), with its value, gradient and Hessian. The norm is
-written ``sqrt(a*a + b*b)`` (not ``hypot``), as the stacked functionals of ``solve_batch``
-compute it, bit for bit.
+written ``sqrt(a*a + b*b)`` (not ``hypot``), as the compiled Gauss-Newton loop computes it.
 """
 
 from __future__ import annotations
@@ -51,7 +50,7 @@ class BoundFunctional:
         u = self.affine(x)
         if self.kind == "norm":
             a, b = float(u[0]), float(u[1])
-            return math.sqrt(a * a + b * b)   # as the stacked solve_batch computes it, bit for bit
+            return math.sqrt(a * a + b * b)   # as the compiled Gauss-Newton loop computes it
         if self.kind == "linear":
             return float(u[0])
         return self.center + _relative_angle(u, self.center)

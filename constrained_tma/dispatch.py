@@ -66,8 +66,8 @@ def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras
     (else NUMERICAL_ERROR); an estimate that ran away (:func:`diverged`) is DIVERGED whatever
     the solver reported. ``extras["violations"]`` gives each constraint's own, in its unit.
     ``cost``: ``problem.cost(x)`` when the solver has computed it from the Problem already
-    (``Outcome.cost``: gauss-newton, from the residuals at its last iterate, and ``solve_batch``
-    from its stacked ones, bit for bit the same number); only used where x is finite."""
+    (``Outcome.cost``: gauss-newton, from the residuals at its last iterate, computed with
+    ``Problem.residuals``' arithmetic: bit for bit the same number); only used where x is finite."""
     x = np.array(x, dtype=float)
     extras = dict(extras)
     if all(map(math.isfinite, x.tolist())):

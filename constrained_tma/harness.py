@@ -28,9 +28,9 @@ Realizations are grouped into batches (several per batch, so per-task overhead s
 an executor runs the batches and the store writes each finished batch as one part, so a
 sweep is resumable and an interrupt loses at most the batches in flight (see
 :mod:`constrained_tma.storage` for the layout). Within a batch the gauss-newton tasks of all its
-realizations are solved by one :func:`~constrained_tma.batch.solve_batch` call (one vectorized
-iteration; the same Result per task as ``solve``, bit for bit, except ``solve_time``, which is
-the batch's time per problem); the other solvers' tasks one at a time.
+realizations are solved by one :func:`~constrained_tma.batch.solve_batch` call (stacks handed to
+the compiled loop; the same Result per task as ``solve``, bit for bit, except ``solve_time``,
+which is the batch's time per problem); the other solvers' tasks one at a time.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ __all__ = ["Batch", "Realization", "batch_size", "check_solvers", "coarsen", "de
 # batches in flight), and about four batches per worker so the load stays balanced.
 MAX_BATCH = 16
 BATCHES_PER_WORKER = 4
-# Solvers whose tasks of a batch are solved by one solve_batch call (a vectorized iteration).
+# Solvers whose tasks of a batch are solved by one solve_batch call (the compiled loop over stacks).
 BATCHED = ("gauss-newton",)
 
 
@@ -189,7 +189,7 @@ def run_batch(batch: Batch) -> list[dict]:
 def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = None) -> list[dict]:
     """Realize each point and solve its tasks. The tasks of :data:`BATCHED` solvers are solved
     together, all points at once, by :func:`~constrained_tma.batch.solve_batch` (for
-    gauss-newton one vectorized iteration: per problem the Result of ``solve``, the batch's time
+    gauss-newton stacks in the compiled loop: per problem the Result of ``solve``, the batch's time
     per problem as ``solve_time``); every other task by :func:`solve`."""
     seed = scenario.sweep["seed"] if seed is None else seed
     cases, failures = [], {}

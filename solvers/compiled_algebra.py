@@ -41,23 +41,30 @@ _EPS = 2.220446049250313e-16
 
 # -- residuals and Jacobian ----------------------------------------------------------------------
 @njit(**JIT)
+def _offsets(p, k, x, sensors, t):  # pragma: no cover
+    """Sample k of problem p: the offsets from each sensor to the contact ``r(t_k) = r(0) + v t_k``
+    and their lengths, as ``Problem.residuals`` computes them (``sqrt(dx dx + dy dy)``)."""
+    px = x[0] + t * x[2]
+    py = x[1] + t * x[3]
+    dx0, dy0 = px - sensors[p, k, 0, 0], py - sensors[p, k, 0, 1]
+    dx1, dy1 = px - sensors[p, k, 1, 0], py - sensors[p, k, 1, 1]
+    dx2, dy2 = px - sensors[p, k, 2, 0], py - sensors[p, k, 2, 1]
+    d0 = math.sqrt(dx0 * dx0 + dy0 * dy0)
+    d1 = math.sqrt(dx1 * dx1 + dy1 * dy1)
+    d2 = math.sqrt(dx2 * dx2 + dy2 * dy2)
+    return dx0, dy0, dx1, dy1, dx2, dy2, d0, d1, d2
+
+
+@njit(**JIT)
 def residuals(p, x, data, fj):  # pragma: no cover
     """Residuals of problem p at x and their Jacobian into fj (2N, 5): row r is ``[J_r | f_r]``
     (``Problem.residuals_and_jacobian``'s formulas with reciprocals: three divisions per sample
     instead of fourteen, the numbers to round-off)."""
     times, delays, sensors, c, sigma, weight = data
-    x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
     inv_c, inv_s, inv_w = 1.0 / c[p], 1.0 / sigma[p], 1.0 / weight[p]
     for k in range(times.shape[1]):
         t = times[p, k]
-        px = x0 + t * x2        # contact position r(t_k) = r(0) + v t_k
-        py = x1 + t * x3
-        dx0, dy0 = px - sensors[p, k, 0, 0], py - sensors[p, k, 0, 1]
-        dx1, dy1 = px - sensors[p, k, 1, 0], py - sensors[p, k, 1, 1]
-        dx2, dy2 = px - sensors[p, k, 2, 0], py - sensors[p, k, 2, 1]
-        d0 = math.sqrt(dx0 * dx0 + dy0 * dy0)
-        d1 = math.sqrt(dx1 * dx1 + dy1 * dy1)
-        d2 = math.sqrt(dx2 * dx2 + dy2 * dy2)
+        dx0, dy0, dx1, dy1, dx2, dy2, d0, d1, d2 = _offsets(p, k, x, sensors, t)
         i0, i1, i2 = 1.0 / d0, 1.0 / d1, 1.0 / d2    # rho = offset / range: unit vectors toward the contact
         r = 2 * k
         a, b = (dx0 * i0 - dx1 * i1) * inv_w, (dy0 * i0 - dy1 * i1) * inv_w
@@ -87,15 +94,7 @@ def numpy_residuals(p, x, data, f):  # pragma: no cover
     its order (divisions, not reciprocals), so that ``f @ f`` is ``problem.cost(x)``."""
     times, delays, sensors, c, sigma, _ = data
     for k in range(times.shape[1]):
-        t = times[p, k]
-        px = x[0] + t * x[2]
-        py = x[1] + t * x[3]
-        dx0, dy0 = px - sensors[p, k, 0, 0], py - sensors[p, k, 0, 1]
-        dx1, dy1 = px - sensors[p, k, 1, 0], py - sensors[p, k, 1, 1]
-        dx2, dy2 = px - sensors[p, k, 2, 0], py - sensors[p, k, 2, 1]
-        d0 = math.sqrt(dx0 * dx0 + dy0 * dy0)
-        d1 = math.sqrt(dx1 * dx1 + dy1 * dy1)
-        d2 = math.sqrt(dx2 * dx2 + dy2 * dy2)
+        d0, d1, d2 = _offsets(p, k, x, sensors, times[p, k])[6:]
         f[2 * k] = (delays[p, k, 0] - (d1 - d0) / c[p]) / sigma[p]
         f[2 * k + 1] = (delays[p, k, 1] - (d2 - d1) / c[p]) / sigma[p]
 
@@ -278,7 +277,9 @@ def householder(a, rows):  # pragma: no cover
 
 @njit(**JIT)
 def _reflection_sums(a, rows, j):  # pragma: no cover
-    """``sum_i x_i^2`` and ``sum_i x_i a_ic`` (c = 0..4) over the rows below j, x the column j."""
+    """``sum_i x_i^2`` and ``sum_i x_i a_ic`` (c = 0..4) over the rows below j, x the column j:
+    two rows at a time into two sets of running sums, written out (a loop over lanes and columns
+    measured 1.7 us per QR of 201 x 5 against 1.3 us)."""
     n2 = w0 = w1 = w2 = w3 = w4 = 0.0
     m2 = u0 = u1 = u2 = u3 = u4 = 0.0
     i = j + 1

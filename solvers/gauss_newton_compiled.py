@@ -29,8 +29,8 @@ import numpy as np
 from numba import njit
 
 from .compiled_algebra import (JIT, basis_and_multipliers, column_products, cost_and_check, dot, eigh4, finite,
-                               finite_vector, gradient, hessian, householder, numpy_residuals, residuals, solve_in_place,
-                               value)
+                               finite_vector, gradient, hessian, householder, numpy_residuals, residuals,
+                               solve_in_place, value)
 
 __all__ = ["DETAIL", "KINDS", "STATUS", "solve_stack"]
 
@@ -96,6 +96,17 @@ def _feasible(p, cons, values, tol):  # pragma: no cover
 
 
 @njit(**JIT)
+def _product4(a, b):  # pragma: no cover
+    """``a @ b`` of two 4 x 4 matrices."""
+    out = np.zeros((4, 4))
+    for i in range(4):
+        for j in range(4):
+            for c in range(4):
+                out[i, j] += a[i, c] * b[c, j]
+    return out
+
+
+@njit(**JIT)
 def _curvature_rows(p, cons, x, fj, rows_data, index, count, grads, values, out):  # pragma: no cover
     """``gauss_newton_rows.curvature_rows`` into out[:rows] (4-vectors); returns rows (0: none)."""
     kinds, matrix, offset, upper, equal = cons[0], cons[1], cons[2], cons[7], cons[9]
@@ -124,16 +135,7 @@ def _curvature_rows(p, cons, x, fj, rows_data, index, count, grads, values, out)
             for q in range(rank):
                 t -= basis[q, a] * basis[q, b]
             tangent[a, b] = t
-    side = np.zeros((4, 4))         # total @ tangent
-    for a in range(4):
-        for b in range(4):
-            for c in range(4):
-                side[a, b] += total[a, c] * tangent[c, b]
-    reduced = np.zeros((4, 4))      # tangent @ total @ tangent
-    for a in range(4):
-        for b in range(4):
-            for c in range(4):
-                reduced[a, b] += tangent[a, c] * side[c, b]
+    reduced = _product4(tangent, _product4(total, tangent))      # tangent @ total @ tangent
     sym = np.empty((4, 4))
     for a in range(4):
         for b in range(4):
@@ -281,7 +283,8 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
             z *= 0.5
             halvings += 1
         if not accepted:    # converged if the model says so, or if the step is at round-off
-            if stationary or (feasible and math.sqrt(dot(step, step)) <= _ROUND_OFF_STEP * (1.0 + math.sqrt(dot(x, x)))):
+            round_off = math.sqrt(dot(step, step)) <= _ROUND_OFF_STEP * (1.0 + math.sqrt(dot(x, x)))
+            if stationary or (feasible and round_off):
                 status = _SUCCESS
             else:
                 status, detail = _STALLED, 5
@@ -322,7 +325,6 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
     numpy_residuals(p, x, data, out_f)
     counts[0], counts[1], counts[2], counts[3] = status, detail, iterations, evaluations
     counts[4], counts[5], counts[6] = halvings, corrections, curved
-    return column_products(fj, rows_data, 4)
 
 
 @njit(**JIT)

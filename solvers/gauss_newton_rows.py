@@ -1,6 +1,6 @@
 """The rows the Gauss-Newton iteration adds beyond the paper's (:mod:`.gauss_newton`): curvature
 rows of the constraints and Fletcher's second-order correction of trial points, one state at a
-time (their stacked counterparts, bit for bit the same numbers: :mod:`.stacked`).
+time (their compiled counterparts: :mod:`.gauss_newton_compiled`).
 
 Curvature of the constraints (``curvature``, default on; not in the paper)
     The slack row linearizes q and drops its curvature. Near an active bound the term the

@@ -1,10 +1,13 @@
-"""``solve_batch`` against ``solve``, problem by problem: the vectorized Gauss-Newton must give
-the scalar solver's x (to 1e-9 relative), status, iterations and evaluations, on the catalogue,
-on a Monte Carlo batch of the figure-8 scenario, on a batch of mixed outcomes and on general
-constraints; and the front door's validation and fallbacks.
+"""``solve_batch`` against ``solve``, problem by problem: a stack of problems handed to the
+compiled loop must give each problem the Result of ``solve`` (x to 1e-9 relative, status,
+iterations, evaluations, the loop's counters, and bit for bit where the module claims it), on
+the catalogue, on a Monte Carlo batch of the figure-8 scenario, on a batch of mixed outcomes and
+on general constraints; and the front door's validation and fallbacks.
 
-The reference is the scalar solver (``ctma.solve``), an independent implementation of the same
-iteration; nothing here compares the batch with its own output.
+``solve`` solves one problem with the same machine code, so these tests check the stacking
+(packing, order, shapes, what a problem is stacked with), not the iteration itself: the compiled
+loop is compared with the Python loop, an independent implementation of the same iteration, in
+``test_compiled.py``.
 """
 
 from __future__ import annotations

@@ -84,7 +84,8 @@ def test_mixed_outcomes(options):
     a Jacobian of rank 2: the numerical failures with the Python loop's statuses and details."""
     problems = mixed_batch()
     assert_agree(problems, "mixed", **options)
-    for c, p in zip(ctma.solve_batch(problems, **options), (ctma.solve(q, kernel="python", **options) for q in problems)):
+    python = [ctma.solve(q, kernel="python", **options) for q in problems]
+    for c, p in zip(ctma.solve_batch(problems, **options), python):
         assert c.extras.get("detail") == p.extras.get("detail")
 
 
@@ -99,7 +100,8 @@ def test_householder_gives_numpys_r_and_projection(rows):
     algebra.householder(work, rows)
     reference = np.linalg.qr(aug, mode="r")[:4]
     signs = np.sign(np.diag(reference)) * np.sign(np.diag(work[:4, :4]))   # R is unique up to row signs
-    np.testing.assert_allclose(signs[:, None] * np.triu(work[:4]), reference, rtol=1e-12, atol=1e-12 * np.abs(aug).max())
+    np.testing.assert_allclose(signs[:, None] * np.triu(work[:4]), reference, rtol=1e-12,
+                               atol=1e-12 * np.abs(aug).max())
     # the least-squares solution read off R: U g = Q^T f
     step = np.linalg.solve(np.triu(work[:4, :4]), work[:4, 4])
     np.testing.assert_allclose(step, np.linalg.lstsq(aug[:, :4], aug[:, 4], rcond=None)[0], rtol=1e-10)
@@ -165,7 +167,6 @@ def test_residuals_and_functionals_against_the_problem():
     """The packed stack's residuals, Jacobian, values, gradients and Hessians against the
     Problem's and BoundFunctional's own (NumPy) at points off the solution."""
     problems = general_problems()[:9]
-    data, cons = gauss_newton_batch.pack(problems[:1])
     for problem in problems:
         data, cons = gauss_newton_batch.pack([problem])
         x = problem.x0 + np.array([1.0, -2.0, 0.003, 0.004])

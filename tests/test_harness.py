@@ -197,8 +197,8 @@ def test_output_needs_a_table_suffix(tmp_path):
 
 # -- failures -------------------------------------------------------------------------------
 def test_solver_raising_inside_run_gives_failed_rows_and_the_sweep_completes(monkeypatch):
-    """The vectorized iteration raising for the bounded stack: solve_batch warns and solves
-    those problems one at a time, where the solver raises too: failed rows, the sweep goes on."""
+    """The compiled loop raising for the bounded stack: solve_batch warns and solves those
+    problems one at a time, where the solver raises too: failed rows, the sweep goes on."""
     original = GaussNewton.run
     original_batch = gauss_newton_batch.run
 
