@@ -194,3 +194,9 @@ def test_singular_functional_point():
     at_rest = np.array([10.0, 20.0, 0.0, 0.0])      # course at v = 0: no gradient
     assert not algebra.gradient(kinds[0], matrix[0, 0], offset[0, 0], at_rest, grad)
     assert not algebra.hessian(kinds[0], matrix[0, 0], offset[0, 0], at_rest, hess)
+
+
+def test_warm_up_compiles_the_loop_without_error():
+    """What a process pool's parent runs before its workers start (its failures are swallowed
+    there, so they must show here)."""
+    gauss_newton_batch.warm_up()
