@@ -33,6 +33,8 @@ import math
 import numpy as np
 from numba import njit
 
+from constrained_tma.residual_kernel import fill_residuals, sample_ranges
+
 JIT = dict(cache=True, nogil=True, error_model="numpy")   # IEEE: x / 0 is inf or NaN, as in NumPy
 NORM, ANGLE, LINEAR = range(3)
 _DEG = 180.0 / math.pi
@@ -41,30 +43,16 @@ _EPS = 2.220446049250313e-16
 
 # -- residuals and Jacobian ----------------------------------------------------------------------
 @njit(**JIT)
-def _offsets(p, k, x, sensors, t):  # pragma: no cover
-    """Sample k of problem p: the offsets from each sensor to the contact ``r(t_k) = r(0) + v t_k``
-    and their lengths, as ``Problem.residuals`` computes them (``sqrt(dx dx + dy dy)``)."""
-    px = x[0] + t * x[2]
-    py = x[1] + t * x[3]
-    dx0, dy0 = px - sensors[p, k, 0, 0], py - sensors[p, k, 0, 1]
-    dx1, dy1 = px - sensors[p, k, 1, 0], py - sensors[p, k, 1, 1]
-    dx2, dy2 = px - sensors[p, k, 2, 0], py - sensors[p, k, 2, 1]
-    d0 = math.sqrt(dx0 * dx0 + dy0 * dy0)
-    d1 = math.sqrt(dx1 * dx1 + dy1 * dy1)
-    d2 = math.sqrt(dx2 * dx2 + dy2 * dy2)
-    return dx0, dy0, dx1, dy1, dx2, dy2, d0, d1, d2
-
-
-@njit(**JIT)
 def residuals(p, x, data, fj):  # pragma: no cover
     """Residuals of problem p at x and their Jacobian into fj (2N, 5): row r is ``[J_r | f_r]``
     (``Problem.residuals_and_jacobian``'s formulas with reciprocals: three divisions per sample
     instead of fourteen, the numbers to round-off)."""
     times, delays, sensors, c, sigma, weight = data
+    times_p, sensors_p = times[p], sensors[p]
     inv_c, inv_s, inv_w = 1.0 / c[p], 1.0 / sigma[p], 1.0 / weight[p]
     for k in range(times.shape[1]):
-        t = times[p, k]
-        dx0, dy0, dx1, dy1, dx2, dy2, d0, d1, d2 = _offsets(p, k, x, sensors, t)
+        t = times_p[k]
+        dx0, dy0, dx1, dy1, dx2, dy2, d0, d1, d2 = sample_ranges(k, x, times_p, sensors_p)
         i0, i1, i2 = 1.0 / d0, 1.0 / d1, 1.0 / d2    # rho = offset / range: unit vectors toward the contact
         r = 2 * k
         a, b = (dx0 * i0 - dx1 * i1) * inv_w, (dy0 * i0 - dy1 * i1) * inv_w
@@ -90,13 +78,10 @@ def cost_and_check(fj, rows):  # pragma: no cover
 
 @njit(**JIT)
 def numpy_residuals(p, x, data, f):  # pragma: no cover
-    """``Problem.residuals(x)`` of problem p into f (2N,), bit for bit: its IEEE operations in
-    its order (divisions, not reciprocals), so that ``f @ f`` is ``problem.cost(x)``."""
+    """``Problem.residuals(x)`` of problem p into f (2N,), bit for bit (its own kernel, with
+    divisions, not reciprocals), so that ``f @ f`` is ``problem.cost(x)``."""
     times, delays, sensors, c, sigma, _ = data
-    for k in range(times.shape[1]):
-        d0, d1, d2 = _offsets(p, k, x, sensors, times[p, k])[6:]
-        f[2 * k] = (delays[p, k, 0] - (d1 - d0) / c[p]) / sigma[p]
-        f[2 * k + 1] = (delays[p, k, 1] - (d2 - d1) / c[p]) / sigma[p]
+    fill_residuals(x, times[p], delays[p], sensors[p], c[p], sigma[p], f)
 
 
 @njit(**JIT)

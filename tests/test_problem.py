@@ -84,3 +84,39 @@ def test_modes_share_one_realization():
         np.testing.assert_array_equal(d, delays[0])
     assert case.modes["equality"].speed_bounds == pytest.approx((0.01, 0.01))
     assert case.modes["inequality"].speed_bounds == pytest.approx((0.0, 0.03))
+
+
+def numpy_residuals_and_jacobian(problem, x):
+    """Eqs. (4.3) and (A.2)-(A.5) as NumPy array expressions (what Problem computed before its
+    compiled kernel): the reference the kernel must equal bit for bit."""
+    positions = x[None, :2] + problem.times[:, None] * x[None, 2:]
+    offsets = positions[:, None, :] - problem.sensors
+    dist = np.sqrt(offsets[..., 0] * offsets[..., 0] + offsets[..., 1] * offsets[..., 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = offsets / dist[..., None]
+    f = ((problem.delays - np.diff(dist, axis=1) / problem.sound_speed) / problem.sigma).ravel()
+    d_r = (rho[:, :-1] - rho[:, 1:]) / (problem.sound_speed * problem.sigma)
+    return f, np.concatenate([d_r, d_r * problem.times[:, None, None]], axis=2).reshape(-1, 4)
+
+
+@pytest.mark.parametrize("name", list(STRAIGHT))
+def test_compiled_residuals_equal_the_array_expressions_bit_for_bit(name):
+    problem = figure_scenario("rotation", 0.005).realize(frequency=0.9).problem if name == "paper-fig3" \
+        else straight_scenario(name).realize().problem
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        x = problem.x0 + rng.normal(size=4) * np.array([5.0, 5.0, 0.01, 0.01])
+        f, jac = numpy_residuals_and_jacobian(problem, x)
+        got_f, got_jac = problem.residuals_and_jacobian(x)
+        assert np.array_equal(got_f, f) and np.array_equal(got_jac, jac)
+        assert np.array_equal(problem.residuals(x), f)
+        assert problem.cost(x) == float(f @ f)
+
+
+def test_contact_on_a_sensor_gives_nan_not_an_error():
+    problem = straight_scenario("closing").realize().problem
+    on_sensor = np.concatenate([problem.sensors[0, 1], [0.0, 0.0]])
+    f, jac = problem.residuals_and_jacobian(on_sensor)
+    assert np.isfinite(f).all() and np.isnan(jac[:2]).any()
+    with pytest.raises(ValueError, match="4 entries"):
+        problem.residuals([1.0, 2.0, 3.0])
