@@ -93,9 +93,10 @@ def _outcome(problem, x, counts, lam, lam0, on_bound, cost, options) -> Outcome:
 
 
 def warm_up() -> None:
-    """Compile the loop in this process, or load it from numba's cache: a pool's parent calls this
-    before it starts its workers, so that on a machine's first run they find the machine code
-    cached instead of each compiling it (about 10 s of CPU time per process)."""
+    """Compile the loop and the residual kernel of ``Problem`` in this process, or load them from
+    numba's cache: a pool's parent calls this before it starts its workers, so that on a
+    machine's first run they find the machine code cached instead of each compiling it (about
+    10 s of CPU time per process)."""
     samples, m = 3, 1
     sensors = np.zeros((1, samples, 3, 2))
     sensors[..., 0] = [-1.0, 0.0, 1.0]
@@ -106,6 +107,20 @@ def warm_up() -> None:
     lower = upper = np.ones((1, m))
     cons = (np.zeros(m, dtype=np.int64), matrix, np.zeros((1, m, 2)), np.zeros((1, m)), np.ones((1, m)),
             np.zeros((1, m)), lower, upper, np.ones((1, m)), lower == upper)
+    from constrained_tma import residual_kernel
+
     from .gauss_newton import GaussNewton
 
     solve_stack(np.array([[5.0, 5.0, 0.0, 0.0]]), data, cons, GaussNewton.defaults)
+    frozen = [np.array(a) for a in (data[0][0], data[1][0], sensors[0])]
+    for a in frozen:
+        a.setflags(write=False)     # a Problem's arrays are read-only: numba compiles them apart
+    residual_kernel.residuals_and_jacobian(_Arrays(*frozen), np.array([5.0, 5.0, 0.1, 0.1]))
+    residual_kernel.residuals(_Arrays(*frozen), np.array([5.0, 5.0, 0.1, 0.1]))
+
+
+class _Arrays:
+    """What the residual kernel reads of a Problem."""
+
+    def __init__(self, times, delays, sensors):
+        self.times, self.delays, self.sensors, self.sigma, self.sound_speed = times, delays, sensors, 1.0, 1.0
