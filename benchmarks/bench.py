@@ -25,8 +25,8 @@ for the equality; each row with the largest relative cost gap to the baseline's 
 (gauss-newton also with ``kernel="python"``, the Python loop, for comparison). Then the Monte
 Carlo throughput of ``solve_batch`` at B = 100, 1,000 and 10,000 fig8 problems (a mix of the
 unconstrained and equality modes, :mod:`bench_batch`) against ``solve`` one at a time in the
-same run (the compiled loop, and the Python loop) and against the issue's 1,200 problems/s, how its time grows with B (the exponent
-of a log-log fit) and with the samples N (:func:`bench_batch.growth_with_n`); and the wall time
+same run (the compiled loop, and the Python loop) and against the issue's 1,200 problems/s,
+how its time grows with B (the exponent of a log-log fit) and with the samples N (:func:`bench_batch.growth_with_n`); and the wall time
 of ``ctma reproduce`` as a user runs it (``--no-reproduce`` skips it; its phases:
 ``benchmarks/bench_reproduce.py``).
 """
@@ -222,8 +222,8 @@ def throughput_table(sizes, loop_count):
         checked = min(size, loop_count)
         equal = sum(bench_batch.same(b, s) for b, s in zip(batch[:checked], loop[:checked]))
         rate = size / batch_time
-        print(f"{size:>7}{rate:>11.0f}{rate / loop_rate:>10.1f}{rate / python_rate:>11.1f}{rate / ISSUE_THROUGHPUT:>10.1f}"
-              f"{batch_time / size * 1e6:>12.0f}{f'{equal}/{checked}':>16}")
+        print(f"{size:>7}{rate:>11.0f}{rate / loop_rate:>10.1f}{rate / python_rate:>11.1f}"
+              f"{rate / ISSUE_THROUGHPUT:>10.1f}{batch_time / size * 1e6:>12.0f}{f'{equal}/{checked}':>16}")
     if len(sizes) > 1:
         power = np.polyfit(np.log(sizes), np.log(times), 1)[0]
         print(f"growth with B: time ~ B^p, p = {power:.2f} (log-log least squares; 1: linear)")

@@ -1,4 +1,4 @@
-"""Benchmark: ``solve_batch`` (stacks in the compiled Gauss-Newton loop) against ``solve`` one problem at a time.
+"""Benchmark: ``solve_batch`` (gauss-newton's compiled loop over stacks) against ``solve``, one at a time.
 
     python benchmarks/bench_batch.py [--sizes 100 1000 10000] [--samples 50 100 200] [--loop 500]
 

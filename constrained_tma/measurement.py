@@ -7,8 +7,8 @@ import numpy as np
 
 def distance(dx, dy) -> np.ndarray:
     """``sqrt(dx^2 + dy^2)`` elementwise: every sensor-to-contact range of the package (the
-    simulated delays, the residuals, their Jacobian, the compiled Gauss-Newton loop's final cost)
-    is this expression, so they agree bit for bit. Not ``np.hypot``: within an ulp of it at these
+    simulated delays; the residuals and their Jacobian, which :mod:`constrained_tma.residual_kernel`
+    computes with this expression) is this expression, so they agree bit for bit. Not ``np.hypot``: within an ulp of it at these
     scales (it overflows only beyond 1e154 L) and about 6 times cheaper (2.0 against 0.33 ms on
     (500, 100, 3) arrays), which the residuals, the inner loop of every solver, feel."""
     return np.sqrt(dx * dx + dy * dy)

@@ -8,10 +8,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import residual_kernel
 from .constraints import Bound, Constraint, speed as speed_functional
 from .geometry import array_frame
 from .initializer import initial_state
-from . import residual_kernel
 from .measurement import delays as model_delays
 
 STATE_SIZE = 4

@@ -22,7 +22,8 @@ Dense algebra
       pivot is a singular matrix);
     - an orthonormal basis of the constraint gradients by Gram-Schmidt with
       re-orthogonalization, which also gives the least-squares multipliers (``lstsq`` of a
-      4 x k system with k <= 4 independent columns; a dependent column gets a zero multiplier);
+      4 x k system over its independent columns; a dependent column gets a zero multiplier:
+      ``gauss_newton_rows.basis_and_multipliers``, the Python loop's, does the same);
     - the symmetric 4 x 4 eigenproblem by cyclic Jacobi rotations (eigenvalues ascending).
 """
 
@@ -34,6 +35,8 @@ import numpy as np
 from numba import njit
 
 from constrained_tma.residual_kernel import fill_residuals, sample_ranges
+
+from .gauss_newton_rows import DEPENDENT_RTOL
 
 JIT = dict(cache=True, nogil=True, error_model="numpy")   # IEEE: x / 0 is inf or NaN, as in NumPy
 NORM, ANGLE, LINEAR = range(3)
@@ -143,9 +146,11 @@ def finite_vector(v, n):  # pragma: no cover
 # -- built-in functionals ---------------------------------------------------------------------------
 @njit(**JIT)
 def affine(matrix, offset, x):  # pragma: no cover
-    """``u = M x - c`` (two components; the second is 0 for a linear functional)."""
-    u0 = matrix[0, 0] * x[0] + matrix[0, 1] * x[1] + matrix[0, 2] * x[2] + matrix[0, 3] * x[3] - offset[0]
-    u1 = matrix[1, 0] * x[0] + matrix[1, 1] * x[1] + matrix[1, 2] * x[2] + matrix[1, 3] * x[3] - offset[1]
+    """``u = M x - c`` (two components; the second is 0 for a linear functional). The sums start
+    from +0, as BLAS's do: a zero u is +0, so that the angle of a zero velocity (atan2 of
+    signed zeros) is the one ``BoundFunctional`` gives."""
+    u0 = 0.0 + matrix[0, 0] * x[0] + matrix[0, 1] * x[1] + matrix[0, 2] * x[2] + matrix[0, 3] * x[3] - offset[0]
+    u1 = 0.0 + matrix[1, 0] * x[0] + matrix[1, 1] * x[1] + matrix[1, 2] * x[2] + matrix[1, 3] * x[3] - offset[1]
     return u0, u1
 
 
@@ -344,8 +349,8 @@ def basis_and_multipliers(grads, count, rhs, basis, mu):  # pragma: no cover
                 coef[q] += c
                 v0, v1, v2, v3 = v0 - c * basis[q, 0], v1 - c * basis[q, 1], v2 - c * basis[q, 2], v3 - c * basis[q, 3]
         rest = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2 + v3 * v3)
-        if rank == 4 or not rest > 4.0 * _EPS * size:
-            continue        # in the span of the earlier gradients
+        if rank == 4 or not rest > DEPENDENT_RTOL * size:
+            continue        # in the span of the earlier gradients (gauss_newton_rows.DEPENDENT_RTOL)
         basis[rank, 0], basis[rank, 1], basis[rank, 2], basis[rank, 3] = v0 / rest, v1 / rest, v2 / rest, v3 / rest
         for q in range(rank):
             r[q, rank] = coef[q]

@@ -177,14 +177,14 @@ class GaussNewton(Solver):
 
     def run(self, problem, x0, options) -> Outcome:
         if options["kernel"] == "compiled":
-            from . import gauss_newton_batch    # numba's import, once the compiled loop is used
+            try:
+                from . import gauss_newton_batch    # numba's import, once the compiled loop is used
 
-            if gauss_newton_batch.stack_key(problem) is not None:
-                try:
+                if gauss_newton_batch.stack_key(problem) is not None:
                     return gauss_newton_batch.run([problem], x0[None, :], options)[0]
-                except Exception as exc:    # a fault of the compiled loop: the Python loop decides
-                    warnings.warn(f"gauss-newton: the compiled loop failed ({type(exc).__name__}: {exc}); "
-                                  f"solving with the Python loop", RuntimeWarning, stacklevel=2)
+            except Exception as exc:    # numba missing, or a fault of the compiled loop: the Python loop
+                warnings.warn(f"gauss-newton: the compiled loop failed ({type(exc).__name__}: {exc}); "
+                              f"solving with the Python loop", RuntimeWarning, stacklevel=2)
         return _Iteration(problem, options).run(x0)
 
 

@@ -37,8 +37,8 @@ def stack_key(problem):
     functional that is not a built-in one (the Python loop solves it)."""
     kinds = []
     for bound in problem.bounds:
-        if not isinstance(bound.q, BoundFunctional) or bound.q.kind not in KINDS:
-            return None
+        if type(bound.q) is not BoundFunctional or bound.q.kind not in KINDS:
+            return None     # a subclass may compute its own value and gradient: the Python loop
         kinds.append(bound.q.kind)
     return problem.samples, tuple(kinds)
 

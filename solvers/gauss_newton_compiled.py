@@ -173,8 +173,8 @@ def _correct(p, cons, x, trial, index, count, grads, values):  # pragma: no cove
     for a in range(count):
         for b in range(count):
             gram[a, b] = at[a, 0] * at[b, 0] + at[a, 1] * at[b, 1] + at[a, 2] * at[b, 2] + at[a, 3] * at[b, 3]
-    if not solve_in_place(gram, rhs, count):
-        return False
+    if not solve_in_place(gram, rhs, count) or not finite_vector(rhs, count):
+        return False    # singular, or overflowed (gauss_newton_linalg.solve: None on NaN)
     for c in range(4):
         shift = 0.0
         for j in range(count):

@@ -1,9 +1,10 @@
 """The Gauss-Newton loop's small dense linear algebra, without ``np.linalg``'s per-call wrapper.
 
 Each iteration factors ``[system | rhs]`` (m x 5, m = 2N + a few rows) by Householder QR,
-back-substitutes with the 4 x 4 triangle and, with constraint rows present, estimates the
-multipliers (a least-squares solve), a tangent basis (QR of the rows' gradients) and the
-eigen-decomposition of the reduced curvature (module docstring of :mod:`solvers.gauss_newton`).
+back-substitutes with the 4 x 4 triangle and, with constraint rows present, takes the
+eigen-decomposition of the reduced curvature and solves the correction's Gram system (module
+docstring of :mod:`solvers.gauss_newton`; the multipliers and the tangent basis are
+Gram-Schmidt's, :func:`solvers.gauss_newton_rows.basis_and_multipliers`).
 On these sizes ``np.linalg``'s wrapper of each call (type checks, a copy, an errstate that turns
 a LAPACK failure into LinAlgError, ``triu``: 10-25 us) costs as much as the LAPACK work, so the
 functions here call numpy's own LAPACK gufuncs directly: the same routines on the same data,
@@ -20,7 +21,6 @@ import numpy as np
 from scipy.linalg import get_lapack_funcs
 
 _TRTRS, = get_lapack_funcs(("trtrs",), (np.zeros((4, 4)), np.zeros(4)))
-_EPS = np.finfo(float).eps
 
 
 def _check_lapack():
@@ -31,28 +31,14 @@ def _check_lapack():
         a = np.vander(np.linspace(0.5, 2.0, 9), 5)
         fast = a.copy()
         lapack.qr_r_raw(fast, signature="d->d")
-        g = a[:4, :2].copy()
         b = a[:4, 4].copy()
         s = a[:4, :4] + a[:4, :4].T
         ok = (np.array_equal(np.triu(fast[:5]), np.linalg.qr(a, mode="r"))
               and np.array_equal(lapack.solve1(s, b, signature="dd->d"), np.linalg.solve(s, b))
-              and np.array_equal(_qr_q(lapack, g), np.linalg.qr(g)[0])
-              and np.array_equal(_lstsq(lapack, g, b), np.linalg.lstsq(g, b, rcond=None)[0])
               and all(np.array_equal(u, v) for u, v in zip(lapack.eigh_lo(s, signature="d->dd"), np.linalg.eigh(s))))
         return lapack if ok else None
     except Exception:  # a numpy without these private gufuncs: np.linalg's public functions
         return None
-
-
-def _qr_q(lapack, a):
-    work = np.array(a, dtype=float)     # the gufuncs overwrite their input
-    tau = lapack.qr_r_raw(work, signature="d->d")
-    return lapack.qr_reduced(work, tau, signature="dd->d")
-
-
-def _lstsq(lapack, a, b):
-    m, n = a.shape
-    return lapack.lstsq(a, b[:, None], _EPS * max(m, n), signature="ddd->ddid")[0][:, 0]
 
 
 _LAPACK = _check_lapack()
@@ -76,16 +62,6 @@ def back_substitution(upper: np.ndarray, rhs: np.ndarray) -> tuple[np.ndarray, i
     wrapper. ``info > 0``: an exactly zero diagonal entry."""
     step, info = _TRTRS(upper.T, rhs, 1, 1)
     return step, info
-
-
-def qr_q(a: np.ndarray) -> np.ndarray:
-    """``np.linalg.qr(a)[0]`` (reduced Q) of a finite float64 matrix ``a`` (left unchanged)."""
-    return np.linalg.qr(a)[0] if _LAPACK is None else _qr_q(_LAPACK, a)
-
-
-def lstsq(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.linalg.lstsq(a, b, rcond=None)[0]`` of a finite float64 matrix and vector."""
-    return np.linalg.lstsq(a, b, rcond=None)[0] if _LAPACK is None else _lstsq(_LAPACK, a, b)
 
 
 def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:

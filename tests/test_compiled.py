@@ -25,12 +25,19 @@ and a tolerance at round-off, SUCCESS against STALLED is itself decided by the l
 
 from __future__ import annotations
 
+import dataclasses
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 import constrained_tma as ctma
+from catalogue import straight_scenario
+from constrained_tma import Constraint, course, range_at
+from constrained_tma.bound_functional import BoundFunctional
 from constrained_tma.solvers import compiled_algebra as algebra
 from constrained_tma.solvers import gauss_newton_batch
+from constrained_tma.solvers import gauss_newton_rows as rows
 from test_batch import PAPER, catalogue_problems, general_problems, mixed_batch, monte_carlo
 
 SIGMA_FRACTION = 1e-4
@@ -151,6 +158,9 @@ def test_basis_and_multipliers_against_lstsq(count):
     np.testing.assert_allclose(mu, np.linalg.lstsq(grads.T, rhs, rcond=None)[0], rtol=1e-12)
     q = np.linalg.qr(grads.T)[0]
     np.testing.assert_allclose(basis[:rank].T @ basis[:rank], q @ q.T, atol=1e-14)    # the same projector
+    python_basis, python_mu = rows.basis_and_multipliers(grads, rhs)                   # the Python loop's
+    np.testing.assert_allclose(python_mu, mu, rtol=1e-12)
+    np.testing.assert_allclose(python_basis.T @ python_basis, q @ q.T, atol=1e-14)
 
 
 def test_dependent_gradient_gets_no_multiplier():
@@ -159,6 +169,9 @@ def test_dependent_gradient_gets_no_multiplier():
     basis, mu = np.empty((4, 4)), np.empty(3)
     assert algebra.basis_and_multipliers(grads, 3, rhs, basis, mu) == 2
     assert mu[1] == 0.0
+    python_basis, python_mu = rows.basis_and_multipliers(grads, rhs)
+    assert len(python_basis) == 2 and python_mu[1] == 0.0
+    np.testing.assert_allclose(python_mu, mu, rtol=1e-12, atol=1e-15)
     fitted = grads.T @ mu
     np.testing.assert_allclose(fitted, grads.T @ np.linalg.lstsq(grads.T, rhs, rcond=None)[0], atol=1e-12)
 
@@ -200,3 +213,46 @@ def test_warm_up_compiles_the_loop_without_error():
     """What a process pool's parent runs before its workers start (its failures are swallowed
     there, so they must show here)."""
     gauss_newton_batch.warm_up()
+
+
+def test_dependent_constraint_gradients():
+    """Two bounds on one functional, both violated: parallel gradients. Both loops keep one
+    direction out of the tangent space and give the second bound no multiplier."""
+    case = straight_scenario("closing").realize()
+    problem = case.problem
+    reach = float(np.hypot(*(case.truth[:2] - problem.sensors[0, 1])))
+    problems = [problem.with_constraints(Constraint(range_at(0.0), None, 0.9 * reach),
+                                         Constraint(range_at(0.0), None, share * reach, label="again"))
+                for share in (0.9, 0.95)]
+    assert_agree(problems, "dependent")
+    curved = [r.extras["curvature_rows"] for r in ctma.solve_batch(problems)]
+    assert curved == [r.extras["curvature_rows"] for r in (ctma.solve(p, kernel="python") for p in problems)]
+    assert min(curved) > 0
+
+
+def test_zero_velocity_with_negative_zeros_reads_the_course_as_the_functional():
+    """At v = (-0, -0) the course is atan2 of signed zeros; the compiled ``u = M x - c`` starts
+    its sums from +0, as NumPy's matrix product does, so it reads the value ``BoundFunctional``
+    reads (180 deg apart otherwise), on which the start's feasibility rests."""
+    case = straight_scenario("closing").realize()
+    x = np.array([-1.0, -1.0, -0.0, -0.0])
+    for centre in (45.0, 225.0):
+        problem = case.problem.with_constraints(Constraint(course(), centre - 30.0, centre + 30.0))
+        data, cons = gauss_newton_batch.pack([problem])
+        kinds, matrix, offset, center, cos_c, sin_c = cons[:6]
+        value = algebra.value(kinds[0], matrix[0, 0], offset[0, 0], center[0, 0], cos_c[0, 0], sin_c[0, 0], x)
+        assert value == problem.bounds[0].value(x), centre
+
+
+def test_a_subclass_of_the_built_in_functional_runs_the_python_loop():
+    """A user subclass may override value and gradient: it is not packed for the compiled loop."""
+    class Scaled(BoundFunctional):
+        def value(self, x):
+            return 2.0 * super().value(x)
+
+    problem = monte_carlo()[1]
+    q = problem.bounds[0].q
+    twice = Scaled(q.name, q.kind, q.matrix, q.offset, q.unit)
+    assert gauss_newton_batch.stack_key(problem) is not None
+    bound = dataclasses.replace(problem.bounds[0], q=twice)
+    assert gauss_newton_batch.stack_key(SimpleNamespace(bounds=(bound,), samples=problem.samples)) is None
