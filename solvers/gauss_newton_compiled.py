@@ -7,8 +7,9 @@ The loop is ``gauss_newton._Iteration.run`` statement for statement (the module 
 the lambda schedule, curvature rows, the second-order correction, step halving, stopping and
 status. Only the small dense algebra is done differently, with the same methods
 (:mod:`.compiled_algebra`): Householder QR of ``[system | rhs]`` without forming Q and back
-substitution with U; the multipliers and the tangent basis by Gram-Schmidt instead of LAPACK
-``gelsd`` and ``geqrf``; the reduced curvature's eigenvectors by Jacobi rotations instead of
+substitution with U; the multipliers and the tangent basis by Gram-Schmidt (as the Python
+loop's ``gauss_newton_rows.basis_and_multipliers``, with its rule for dependent gradients); the
+reduced curvature's eigenvectors by Jacobi rotations instead of
 ``syevd``; the Gram system of the correction by Gaussian elimination (``gesv``'s method); sums
 in a fixed order instead of BLAS's blocking.
 
