@@ -21,7 +21,9 @@ First of all, the goals of issue 11 (``--goals`` prints only these): on the figu
 gauss-newton and ipopt against what a user would write with SciPy (:mod:`user_scipy`, timed in
 the same run, interleaved case by case): ``least_squares(method="trf")`` with the analytic
 Jacobian for the unconstrained mode, SLSQP in whitened variables with the speed bound on S^2
-for the equality; each row with the largest relative cost gap to the baseline's optimum
+for the equality, both on the user's own NumPy residuals; each row with the largest relative
+cost gap to the baseline's optimum, and its ratio to the same SciPy code on this package's
+compiled ``Problem.residuals_and_jacobian`` (what a user of the package would get)
 (gauss-newton also with ``kernel="python"``, the Python loop, for comparison). Then the Monte
 Carlo throughput of ``solve_batch`` at B = 100, 1,000 and 10,000 fig8 problems (a mix of the
 unconstrained and equality modes, :mod:`bench_batch`) against ``solve`` one at a time in the
@@ -166,37 +168,44 @@ GOALS = (  # (solver, options, mode, baseline, goal ratio) of issue 11; goal Non
 ISSUE_THROUGHPUT = 1200.0   # problems/s one at a time when issue 11 was filed
 
 
-def baseline(problem, kind: str):
-    """The user's SciPy solve of ``problem`` (``least_squares`` or ``SLSQP``) as (x, cost)."""
-    res = least_squares_fit(problem) if kind == "least_squares" else slsqp_fit(problem, *problem.speed_bounds)
+def baseline(problem, kind: str, model=None):
+    """The user's SciPy solve of ``problem`` (``least_squares`` or ``SLSQP``) as (x, cost); with
+    ``model=problem`` on the Problem's compiled residuals instead of the user's NumPy ones."""
+    res = least_squares_fit(problem, model) if kind == "least_squares" else \
+        slsqp_fit(problem, *problem.speed_bounds, model=model)
     return res.x, problem.cost(res.x)
 
 
 def goal_table(cases, repeats, solvers):
     """The per-solve rows of issue 11's table (module docstring)."""
     rows = [g for g in GOALS if g[0] in solvers]
-    times = {k: ([], [], []) for k in range(len(rows))}
+    times = {k: ([], [], [], []) for k in range(len(rows))}
     for case in cases:
         for k, (name, options, mode, kind, _) in enumerate(rows):
             problem = case.modes[mode]
             (x, base_cost), t_base = fastest(lambda: baseline(problem, kind), repeats)
+            _, t_kernel = fastest(lambda: baseline(problem, kind, model=problem), repeats)
             res, t = fastest(lambda: ctma.solve(problem, name, **options), repeats)
-            ours, base, gap = times[k]
+            ours, base, gap, kernel = times[k]
             ours.append(t)
             base.append(t_base)
+            kernel.append(t_kernel)
             gap.append((res.cost - base_cost) / base_cost)
     print(f"issue 11 goals, figure-6 grid ({len(cases)} frequencies), fastest of {repeats}, interleaved")
     print(f"{'solver':<28}{'mode':<15}{'vs the user':<15}{'ms':>7}{'user ms':>9}{'ratio':>7}{'goal':>7}"
-          f"{'met':>5}{'cost gap (max, min)':>24}")
+          f"{'met':>5}{'cost gap (max, min)':>24}{'user+kernel ms':>16}{'ratio':>7}")
     for k, (name, options, mode, kind, goal) in enumerate(rows):
-        ours, base, gap = times[k]
+        ours, base, gap, kernel = times[k]
         ratio = statistics.median(ours) / statistics.median(base)
         label = name + "".join(f" {key}={value}" for key, value in options.items())
         met = "-" if goal is None else "yes" if ratio <= goal else "no"
         print(f"{label:<28}{mode:<15}{kind:<15}{statistics.median(ours) * 1e3:>7.2f}"
               f"{statistics.median(base) * 1e3:>9.2f}{ratio:>7.2f}{'-' if goal is None else f'{goal:.2f}':>7}{met:>5}"
-              f"{f'{max(gap):+.1e}, {min(gap):+.1e}':>24}")
-    print("(cost gap: (ours - user's) / user's; negative: ours lower; kernel=python: the Python loop, for comparison)")
+              f"{f'{max(gap):+.1e}, {min(gap):+.1e}':>24}{statistics.median(kernel) * 1e3:>16.2f}"
+              f"{statistics.median(ours) / statistics.median(kernel):>7.2f}")
+    print("(user: the SciPy code with the user's NumPy residuals, the issue's baseline; user+kernel: the same SciPy "
+          "code on this package's compiled Problem residuals; cost gap: (ours - user's) / user's, negative: ours "
+          "lower; kernel=python: the Python loop, for comparison)")
 
 
 def throughput_table(sizes, loop_count):
