@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["residuals", "residuals_and_jacobian", "sample_ranges"]
+__all__ = ["residuals", "residuals_and_jacobian", "sample_ranges", "warm_up"]
 
 JIT = dict(cache=True, nogil=True, error_model="numpy")
 
@@ -87,3 +87,17 @@ def residuals_and_jacobian(problem, x) -> tuple[np.ndarray, np.ndarray]:
     _fill_both(_state(x), problem.times, problem.delays, problem.sensors, problem.sound_speed, problem.sigma,
                f, jac)
     return f, jac
+
+
+def warm_up() -> None:
+    """Compile the kernels for a Problem's arrays (read-only, which numba compiles apart from
+    writable ones), or load them from numba's cache: see ``gauss_newton_batch.warm_up``."""
+    samples = 3
+    times, delays, sensors = np.arange(samples, dtype=float), np.zeros((samples, 2)), np.zeros((samples, 3, 2))
+    sensors[..., 0] = [-1.0, 0.0, 1.0]
+    for a in (times, delays, sensors):
+        a.setflags(write=False)
+    x = np.array([5.0, 5.0, 0.1, 0.1])
+    f, jac = np.empty(2 * samples), np.empty((2 * samples, 4))
+    fill_residuals(x, times, delays, sensors, 1.0, 1.0, f)
+    _fill_both(x, times, delays, sensors, 1.0, 1.0, f, jac)

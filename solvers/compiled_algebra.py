@@ -17,7 +17,7 @@ Functionals (:class:`constrained_tma.bound_functional.BoundFunctional`)
 Dense algebra
     - Householder QR of a system stored by columns, without forming Q (LAPACK ``dgeqr2``'s
       reflectors; the norms scaled only where the plain sum of squares under- or overflows);
-    - dot products in four interleaved partial sums;
+    - sums over the rows in two interleaved partial sums;
     - Gaussian elimination with partial pivoting (LAPACK ``gesv``'s method; an exactly zero
       pivot is a singular matrix);
     - an orthonormal basis of the constraint gradients by Gram-Schmidt with
@@ -103,25 +103,9 @@ def column_products(fj, rows, c):  # pragma: no cover
 
 # -- sums -------------------------------------------------------------------------------------------
 @njit(**JIT)
-def sum_products(a, b, start, stop):  # pragma: no cover
-    """``sum a[i] b[i]`` over start <= i < stop, in four interleaved partial sums."""
-    s0 = s1 = s2 = s3 = 0.0
-    i = start
-    while i + 4 <= stop:
-        s0 += a[i] * b[i]
-        s1 += a[i + 1] * b[i + 1]
-        s2 += a[i + 2] * b[i + 2]
-        s3 += a[i + 3] * b[i + 3]
-        i += 4
-    while i < stop:
-        s0 += a[i] * b[i]
-        i += 1
-    return (s0 + s1) + (s2 + s3)
-
-
-@njit(**JIT)
-def dot(a, b):  # pragma: no cover
-    return sum_products(a, b, 0, a.shape[0])
+def dot4(a, b):  # pragma: no cover
+    """``a @ b`` of two 4-vectors, as two pairs: ``(a0 b0 + a1 b1) + (a2 b2 + a3 b3)``."""
+    return (a[0] * b[0] + a[1] * b[1]) + (a[2] * b[2] + a[3] * b[3])
 
 
 @njit(**JIT)

@@ -112,15 +112,4 @@ def warm_up() -> None:
     from .gauss_newton import GaussNewton
 
     solve_stack(np.array([[5.0, 5.0, 0.0, 0.0]]), data, cons, GaussNewton.defaults)
-    frozen = [np.array(a) for a in (data[0][0], data[1][0], sensors[0])]
-    for a in frozen:
-        a.setflags(write=False)     # a Problem's arrays are read-only: numba compiles them apart
-    residual_kernel.residuals_and_jacobian(_Arrays(*frozen), np.array([5.0, 5.0, 0.1, 0.1]))
-    residual_kernel.residuals(_Arrays(*frozen), np.array([5.0, 5.0, 0.1, 0.1]))
-
-
-class _Arrays:
-    """What the residual kernel reads of a Problem."""
-
-    def __init__(self, times, delays, sensors):
-        self.times, self.delays, self.sensors, self.sigma, self.sound_speed = times, delays, sensors, 1.0, 1.0
+    residual_kernel.warm_up()

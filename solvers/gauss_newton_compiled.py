@@ -29,7 +29,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .compiled_algebra import (JIT, basis_and_multipliers, column_products, cost_and_check, dot, eigh4, finite,
+from .compiled_algebra import (JIT, basis_and_multipliers, column_products, cost_and_check, dot4, eigh4, finite,
                                finite_vector, gradient, hessian, householder, numpy_residuals, residuals,
                                solve_in_place, value)
 
@@ -265,7 +265,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
             status, detail = _NUMERICAL, 4
             break
 
-        predicted = dot(projected, projected)   # decrease of the linear model over the full step
+        predicted = dot4(projected, projected)   # decrease of the linear model over the full step
         stationary = feasible and predicted <= rtol * merit
         correct = soc and k > 0
         z, accepted, merit_trial = 1.0, False, math.inf
@@ -284,7 +284,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
             z *= 0.5
             halvings += 1
         if not accepted:    # converged if the model says so, or if the step is at round-off
-            round_off = math.sqrt(dot(step, step)) <= _ROUND_OFF_STEP * (1.0 + math.sqrt(dot(x, x)))
+            round_off = math.sqrt(dot4(step, step)) <= _ROUND_OFF_STEP * (1.0 + math.sqrt(dot4(x, x)))
             if stationary or (feasible and round_off):
                 status = _SUCCESS
             else:
@@ -315,7 +315,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
                 break
             continue
         if stationary or (change <= rtol and z == 1.0) or merit_trial == 0.0 \
-                or step_norm <= xtol * (1.0 + math.sqrt(dot(x, x))):
+                or step_norm <= xtol * (1.0 + math.sqrt(dot4(x, x))):
             status = _SUCCESS
             break
 
