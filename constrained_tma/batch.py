@@ -22,7 +22,9 @@ What is stacked
 What is solved one at a time (``ctma.solve``)
     Every problem of another solver, or of ``kernel="python"``; a Problem with a user-written
     functional (the Python loop solves it). Should the compiled loop raise on a stack, its
-    problems are solved by the Python loop one at a time, with a ``RuntimeWarning``.
+    problems are solved by the Python loop one at a time, with a
+    :class:`~constrained_tma.failures.CompiledPathWarning` (the test suite makes it an error);
+    their Results say ``extras["kernel"] == "python"``.
 
 ``solve_time``
     For a stacked problem: the wall time of its stack's call (packing the arrays, the compiled
@@ -39,6 +41,7 @@ import warnings
 import numpy as np
 
 from .dispatch import _resolve_options, _result, solve
+from .failures import CompiledPathWarning
 from .problem import Problem
 from .result import Result
 from .solvers import get_solver
@@ -96,9 +99,10 @@ def _solve_stack(problems, stack, x0, merged, options, results) -> None:
     tic = time.perf_counter()
     try:
         outcomes = gauss_newton_batch.run(batch, starts, merged)
-    except Exception as exc:  # a fault of the compiled loop must not lose the batch
+    except Exception as exc:  # noqa: BLE001 -- any fault of the compiled loop, named in the warning
         warnings.warn(f"solve_batch: the compiled Gauss-Newton failed ({type(exc).__name__}: {exc}); "
-                      f"solving its {len(batch)} problems with the Python loop", RuntimeWarning, stacklevel=3)
+                      f"solving its {len(batch)} problems with the Python loop", CompiledPathWarning,
+                      stacklevel=3)
         for k, problem in zip(stack, batch):
             results[k] = solve(problem, "gauss-newton", **{**options, "kernel": "python"})
         return

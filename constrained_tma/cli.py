@@ -135,8 +135,9 @@ def cmd_solve(args) -> int:
         print(json.dumps([{k: plain(v) for k, v in row.items()} for row in rows], indent=1))
         return 0
     first = rows[0]
+    kernels = ", ".join(dict.fromkeys(row["kernel"] for row in rows if row["kernel"])) or "none ran"
     print(f"{scenario.name}: f_n = {frequency:g}, amplitude = {amplitude:g}, phase = {first['phase_deg']:g} deg, "
-          f"seed = {first['seed']}, run = {args.run}, solver = {solver}")
+          f"seed = {first['seed']}, run = {args.run}, solver = {solver} (kernel: {kernels})")
     table = [["", "truth", *(first[f"true_{q}"] for q in _POLAR), None, ""]]
     for row in rows:
         table.append([row["mode"], "estimate", *(row[f"est_{q}"] for q in _POLAR), row["iterations"], row["status"]])

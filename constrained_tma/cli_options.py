@@ -302,6 +302,10 @@ def run_command(handler, args) -> int:
     except (ValueError, ImportError, OSError) as exc:  # ScenarioError, StoreError, ExecutorError, missing files
         say(f"ctma: error: {exc}")
         return EXIT_USAGE
+    except Exception as exc:  # noqa: BLE001 -- a programming error (constrained_tma.failures): one line
+        say(f"ctma: internal error: {type(exc).__name__}: {exc} (a bug in constrained-tma or a solver "
+            "library, please report it; the rows of finished batches are saved)")
+        return EXIT_FAILURE
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

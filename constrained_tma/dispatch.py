@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from .failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS, is_arithmetic
 from .problem import STATE_SIZE, Problem
 from .result import Result, Status
 from .solvers import available_solvers, get_solver
@@ -39,7 +40,9 @@ def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
 
     Options are the solver's own (see its ``defaults``) plus ``x0`` (default ``problem.x0``).
     An unknown solver or option, or a Problem the solver cannot honour, raises ``ValueError``
-    before solving; a numerical failure returns a Result with ``success == False``.
+    before solving; a numerical failure (:data:`constrained_tma.failures.NUMERICAL_FAILURES`)
+    returns a Result with ``success == False`` and the exception in its detail; a programming
+    error raises. ``extras["kernel"]`` names the implementation that ran (``Solver.kernel``).
     """
     if not isinstance(problem, Problem):
         raise ValueError(f"solve() needs a constrained_tma.Problem, got {type(problem).__name__}")
@@ -50,13 +53,17 @@ def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
     tic = time.perf_counter()
     try:
         outcome = impl.run(problem, np.array(start, dtype=float), merged)
-    except Exception as exc:  # a numerical failure must not take a sweep down
+    except PROGRAMMING_ERRORS:
+        raise
+    except NUMERICAL_FAILURES as exc:  # a numerical failure must not take a sweep down (constrained_tma.failures)
         elapsed = time.perf_counter() - tic
-        return _result(problem, solver, np.array(start, dtype=float), Status.SOLVER_ERROR, 0, 0, elapsed,
-                       {"detail": f"{type(exc).__name__}: {exc}"})
+        status = Status.NUMERICAL_ERROR if is_arithmetic(exc) else Status.SOLVER_ERROR
+        return _result(problem, solver, np.array(start, dtype=float), status, 0, 0, elapsed,
+                       {"detail": f"{type(exc).__name__}: {exc}", "kernel": impl.kernel(merged)})
     elapsed = time.perf_counter() - tic
+    extras = outcome.extras if "kernel" in outcome.extras else {**outcome.extras, "kernel": impl.kernel(merged)}
     return _result(problem, solver, outcome.x, outcome.status, outcome.iterations, outcome.evaluations,
-                   elapsed, outcome.extras, cost=outcome.cost)
+                   elapsed, extras, cost=outcome.cost)
 
 
 def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras, cost=None) -> Result:

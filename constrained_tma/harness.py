@@ -47,6 +47,7 @@ from . import solvers as registry
 from .batch import solve_batch
 from .dispatch import solve
 from .executors import Executor, SerialExecutor
+from .failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS
 from .result import Result
 from .scenario import Scenario, load_scenario
 from .storage import KEY, TABLE_VERSION, TableStore, to_frame
@@ -161,13 +162,13 @@ def batch_size(realizations: int, workers: int) -> int:
 
 # -- one realization -> rows (their columns: constrained_tma.table_rows) -------------------
 def _solve_task(problem, solver: str, options: dict) -> tuple[Result | None, str]:
-    """(result, message) of one task; never raises."""
+    """(result, message) of one task. The front door turns numerical failures into failed
+    Results; a refusal of the Problem (``ValueError`` from ``Solver.check``) is a row that says
+    so; a programming error raises and stops the sweep (:mod:`constrained_tma.failures`)."""
     try:
         return solve(problem, solver, **options), ""
     except ValueError as exc:  # Solver.check refused this Problem (the sweep drops modes refused up front)
         return None, f"refused: {exc}"
-    except Exception as exc:  # a solver raising past the front door must not stop the sweep
-        return None, f"{type(exc).__name__}: {exc}"
 
 
 def solve_realization(scenario: Scenario, point: Realization, options: dict | None = None,
@@ -197,7 +198,9 @@ def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = 
         try:
             cases.append(scenario.realize(point.frequency, point.amplitude, seed=realization_seed(seed, point.run),
                                           delay_std_s=noise_level(scenario, point), turn_deg=turn(scenario, point)))
-        except Exception as exc:  # every task of this point records why, and the sweep goes on
+        except NUMERICAL_FAILURES as exc:  # every task of this point records why, and the sweep goes on
+            if isinstance(exc, PROGRAMMING_ERRORS):
+                raise
             cases.append(None)
             failures[k] = f"realization failed: {type(exc).__name__}: {exc}"
     solved = {}
@@ -222,12 +225,12 @@ def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = 
 
 
 def _solve_tasks(problems, solver: str, options: dict) -> list[tuple[Result | None, str]]:
-    """(result, message) of each problem by one :func:`solve_batch` call; never raises. A batch
-    the front door refuses (one Problem the solver cannot take) is solved task by task, so that
+    """(result, message) of each problem by one :func:`solve_batch` call. A batch the front door
+    refuses (one Problem the solver cannot take: ``ValueError``) is solved task by task, so that
     each refusal is recorded against its own task only."""
     try:
         return [(result, "") for result in solve_batch(problems, solver, **options)]
-    except Exception:  # noqa: BLE001 -- each task then records its own refusal or failure
+    except ValueError:
         return [_solve_task(problem, solver, options) for problem in problems]
 
 
@@ -239,7 +242,7 @@ def solver_availability() -> dict[str, str | None]:
         try:
             registry.get_solver(name)
             out[name] = None
-        except Exception as exc:  # ImportError with the pip hint, or a module that fails to load
+        except ImportError as exc:  # a missing dependency, with the pip hint
             out[name] = " ".join(str(exc).split()) or type(exc).__name__
     return out
 

@@ -19,11 +19,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from .jit import JIT, njit
 
 __all__ = ["residuals", "residuals_and_jacobian", "sample_ranges", "warm_up"]
-
-JIT = dict(cache=True, nogil=True, error_model="numpy")
 
 
 @njit(**JIT)

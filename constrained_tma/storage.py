@@ -67,7 +67,7 @@ COLUMNS: dict[str, str] = {
     **{f"x_{s}": "float64" for s in _STATE}, **{f"true_{s}": "float64" for s in _STATE},
     **{f"est_{p}": "float64" for p in _POLAR}, **{f"true_{p}": "float64" for p in _POLAR},
     **{f"err_{p}": "float64" for p in _POLAR},
-    "mirror": "bool", "lambda": "float64", "qp_iterations": "float64",
+    "mirror": "bool", "lambda": "float64", "qp_iterations": "float64", "kernel": "str",
     **{f"true_{p}_end": "float64" for p in _END}, **{f"err_{p}_end": "float64" for p in _END},
 }
 SUFFIXES = (".parquet", ".csv")
@@ -93,7 +93,7 @@ def to_frame(rows) -> pd.DataFrame:
     for name in COLUMNS:
         if name not in frame:
             frame[name] = pd.Series(dtype=COLUMNS[name], index=frame.index)
-    for name in ("message", "constraints"):  # CSV reads an empty text back as NaN
+    for name in ("message", "constraints", "kernel"):  # CSV reads an empty text back as NaN
         if name in frame:
             frame[name] = frame[name].fillna("")
     extra = [c for c in frame.columns if c not in COLUMNS]

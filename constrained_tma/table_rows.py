@@ -4,7 +4,8 @@ outcome, and the geometry of the estimate against the truth.
 Columns (DESIGN section 5 and ``docs/contract.md``): the task key, ``seed`` and ``phase_deg``
 of the realization, the mode's constraints (:func:`describe_constraints`) and speed bounds,
 the outcome (``success``, ``status``, ``message``, counts, ``solve_time``, ``cost``,
-``max_violation``, ``lambda``, ``qp_iterations``), the estimate and the truth as states and
+``max_violation``, ``lambda``, ``qp_iterations``, ``kernel``: the implementation that ran,
+``Result.extras["kernel"]``), the estimate and the truth as states and
 polar parameters, the signed errors on the contact's known side (range and bearing at t = 0,
 and at the last sample in ``*_end``) and the ``mirror`` flag.
 """
@@ -67,12 +68,13 @@ def _outcome_columns(result: Result | None, message: str) -> dict:
     if result is None:  # refused or raised: nothing was solved
         return {"success": False, "status": Status.SOLVER_ERROR.name, "message": message,
                 "iterations": 0, "evaluations": 0, "solve_time": math.nan, "cost": math.nan,
-                "max_violation": math.nan, "lambda": math.nan, "qp_iterations": math.nan}
+                "max_violation": math.nan, "lambda": math.nan, "qp_iterations": math.nan, "kernel": ""}
     return {"success": result.success, "status": result.status.name,
             "message": result.message, "iterations": result.iterations, "evaluations": result.evaluations,
             "solve_time": result.solve_time, "cost": result.cost, "max_violation": result.max_violation,
             "lambda": _scalar(result.extras.get("lambda")),
-            "qp_iterations": _scalar(result.extras.get("qp_iterations"))}
+            "qp_iterations": _scalar(result.extras.get("qp_iterations")),
+            "kernel": str(result.extras.get("kernel", ""))}
 
 
 def noise_level(scenario, point) -> float:

@@ -31,7 +31,8 @@ class Solver:
     Subclasses set ``name`` and ``defaults`` (every option with its default, including
     ``max_iterations``) and implement :meth:`run`. :meth:`check` refuses a Problem the solver
     cannot honour with a ``ValueError`` before any work is done. The front door validates
-    option names, resolves ``x0``, times the run and turns exceptions into failed Results.
+    option names, resolves ``x0``, times the run and turns numerical failures
+    (:data:`constrained_tma.failures.NUMERICAL_FAILURES`) into failed Results.
     ``solve_batch`` calls :meth:`check` on the first Problem of a batch and
     :meth:`check_problem` on the others: a solver whose option checks do not depend on the
     Problem leaves them out there.
@@ -47,6 +48,11 @@ class Solver:
         """The checks of one more Problem of a batch whose first Problem passed :meth:`check`
         with these ``options``; by default :meth:`check` itself."""
         self.check(problem, options)
+
+    def kernel(self, options: dict[str, Any]) -> str:
+        """The implementation that runs with ``options`` (recorded as ``Result.extras["kernel"]``
+        unless :meth:`run` records which ran itself): by default the solver's ``name``."""
+        return self.name
 
     def run(self, problem: Problem, x0: np.ndarray, options: dict[str, Any]) -> Outcome:
         raise NotImplementedError

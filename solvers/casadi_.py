@@ -291,7 +291,7 @@ def _phases(problem, x0, options) -> Outcome:
     p = parameters(problem)
     lbg, ubg = row_limits(problem)
     # Without rows the NLP stops at its round-off floor (module docstring, Stopping at the floor).
-    solver, lock = _instance(problem.samples, shape, options, floor=not lbg.size)
+    solver, lock, kernel = _instance(problem.samples, shape, options, floor=not lbg.size)
     relaxed = _phase_one_limits(problem, shape, x0, lbg, ubg) if options["phase_one"] else None
     calls: dict[str, int] = {}
     iterations = phase_one = 0
@@ -299,7 +299,7 @@ def _phases(problem, x0, options) -> Outcome:
         if relaxed is not None:
             # At tol / 10 (its own instance), so that a solution which meets the left-out sides
             # is the full problem's to 1e-9 relative in cost (module docstring, Phase one).
-            tight, tight_lock = _instance(problem.samples, shape,
+            tight, tight_lock, _ = _instance(problem.samples, shape,
                                           {**options, "tol": options["tol"] / PHASE_ONE_TOL_FACTOR}, phase_one=True)
             with tight_lock:   # a phase-one instance is never another solve's outer lock: no cycle
                 first = tight(x0=z0, p=p, lbg=relaxed[0], ubg=relaxed[1])
@@ -315,7 +315,7 @@ def _phases(problem, x0, options) -> Outcome:
         elif relaxed is not None:   # phase two: from next to the optimum, stops at the floor
             phase_one = iterations
             budget = {**options, "max_iterations": min(options["max_iterations"], PHASE_TWO_MAX_ITERATIONS)}
-            second, second_lock = _instance(problem.samples, shape, budget, floor=True)
+            second, second_lock, _ = _instance(problem.samples, shape, budget, floor=True)
             with second_lock:
                 solution = second(x0=z0, p=p, lbg=lbg, ubg=ubg)
                 stats = second.stats()
@@ -325,7 +325,7 @@ def _phases(problem, x0, options) -> Outcome:
     x = np.array(solution["x"], dtype=float).ravel() / scale
     return_status = stats.get("return_status", "unknown")
     status = IPOPT_STATUS.get(return_status, Status.SOLVER_ERROR)
-    extras = {"return_status": return_status, "phase_one_iterations": phase_one,
+    extras = {"return_status": return_status, "kernel": kernel, "phase_one_iterations": phase_one,
               "phases": 2 if relaxed is not None and solution is not first else 1}
     if relaxed is not None and skip:
         extras["phase_two"] = "skipped: phase one's solution meets the rows it left out"

@@ -100,10 +100,14 @@ import shutil
 import subprocess
 import tempfile
 import threading
+import warnings
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from constrained_tma.failures import CompiledPathWarning
+from constrained_tma.jit import cache_root
 
 from . import bound_forms as forms
 
@@ -236,17 +240,21 @@ def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_i
                      *(["one"] if phase_one else [])])
     solver = ca.nlpsol(name, "ipopt", nlp, options)
     if os.environ.get("CTMA_IPOPT_COMPILE", "") not in ("", "0"):
-        return _compiled(solver, nlp, options) or solver
-    return solver
+        compiled = _compiled(solver, nlp, options)
+        if compiled is not None:
+            return compiled, "casadi-c"
+    return solver, "casadi-sx"
 
 
 def _compiled(solver: ca.Function, nlp: dict, options: dict) -> ca.Function | None:
     """``solver`` rebuilt from a compiled library of its functions (module docstring), or None."""
     compiler = shutil.which(os.environ.get("CC", "gcc"))
     if compiler is None:
+        warnings.warn(f"ipopt: CTMA_IPOPT_COMPILE is set but no C compiler ({os.environ.get('CC', 'gcc')}) "
+                      "was found; the SX instance runs", CompiledPathWarning, stacklevel=4)
         return None
     try:
-        folder = Path(os.environ.get("CTMA_CACHE", Path.home() / ".cache" / "constrained-tma")) / "ipopt"
+        folder = cache_root() / "ipopt"
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory() as tmp:
             gen = ca.CodeGenerator("ctma_nlp.c", {"with_header": False})
@@ -269,19 +277,23 @@ def _compiled(solver: ca.Function, nlp: dict, options: dict) -> ca.Function | No
                 os.replace(library.with_suffix(f".{os.getpid()}.tmp"), library)
         rest = {k: v for k, v in options.items() if k not in ("hess_lag", "expand")}
         return ca.nlpsol(solver.name(), "ipopt", str(library), rest)
-    except Exception:  # noqa: BLE001 -- any failure (no write access, compiler error): the SX instance
+    except (OSError, subprocess.SubprocessError, RuntimeError) as exc:  # no write access, compiler error
+        warnings.warn(f"ipopt: compiling the NLP failed ({type(exc).__name__}: {exc}); the SX instance runs",
+                      CompiledPathWarning, stacklevel=4)
         return None
 
 
 def _instance(samples: int, shape: tuple[str, ...], options: dict, floor: bool = False,
-              phase_one: bool = False) -> tuple[ca.Function, threading.Lock]:
-    """The cached IPOPT instance of this key; ``floor``: with :data:`FLOOR_OPTIONS`, ``phase_one``:
-    with :data:`PHASE_ONE_OPTIONS` (module docstring)."""
+              phase_one: bool = False) -> tuple[ca.Function, threading.Lock, str]:
+    """The cached IPOPT instance of this key, its lock and its kernel (``"casadi-c"``: the
+    compiled library, ``"casadi-sx"``: CasADi's SX virtual machine); ``floor``: with
+    :data:`FLOOR_OPTIONS`, ``phase_one``: with :data:`PHASE_ONE_OPTIONS` (module docstring)."""
     global _BUILDS
     key = (samples, shape, options["hessian"], float(options["tol"]), int(options["max_iterations"]), bool(floor),
            bool(phase_one))
     with _CACHE_LOCK:
         if key not in _CACHE:
-            _CACHE[key] = (_build(*key), threading.Lock())
+            solver, kernel = _build(*key)
+            _CACHE[key] = (solver, threading.Lock(), kernel)
             _BUILDS += 1
         return _CACHE[key]

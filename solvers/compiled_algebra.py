@@ -32,13 +32,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from constrained_tma.jit import JIT, njit
 from constrained_tma.residual_kernel import fill_residuals, sample_ranges
 
 from .gauss_newton_rows import DEPENDENT_RTOL
 
-JIT = dict(cache=True, nogil=True, error_model="numpy")   # IEEE: x / 0 is inf or NaN, as in NumPy
 NORM, ANGLE, LINEAR = range(3)
 _DEG = 180.0 / math.pi
 _EPS = 2.220446049250313e-16

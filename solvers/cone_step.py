@@ -31,6 +31,8 @@ from functools import lru_cache
 import numpy as np
 from scipy import sparse
 
+from constrained_tma.failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS
+
 from .linalg4 import qr4
 from .step_problem import Step, StepProblem, failed, finite_step, first_solved
 
@@ -127,6 +129,7 @@ class ConeStep:
             import cvxpy  # noqa: F401
         self.via = via
         self.name = "clarabel" if via == "native" else "clarabel (cvxpy)"
+        self.kernel = f"clarabel-{via}"
         self.options = [_clarabel_options(tol, qp_options) for tol in CLARABEL_TOLERANCES]
         self.settings = [_clarabel_settings(options) for options in self.options]
 
@@ -189,8 +192,8 @@ class ConeStep:
         try:
             result = clarabel.DefaultSolver(_step_hessian(), np.zeros(8), matrix, rhs, kinds,
                                             self.settings[rung]).solve()
-        except BaseException as exc:  # Clarabel raises a pyo3 PanicException on bad data
-            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+        except BaseException as exc:  # noqa: BLE001 -- a Rust panic is a BaseException: sorted here
+            if not _clarabel_failure(exc):
                 raise
             return failed(f"clarabel: {type(exc).__name__}: {exc}")
         status = str(result.status)
@@ -261,11 +264,21 @@ class ConeStep:
             blocks.append((clarabel.SecondOrderConeT(3), *cone_block(cone, columns=5, slack=True)))
         try:
             result = clarabel_solve(np.zeros((5, 5)), np.eye(5)[4], blocks, self.settings[-1])
-        except BaseException as exc:
-            if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+        except BaseException as exc:  # noqa: BLE001 -- as in solve_native
+            if not _clarabel_failure(exc):
                 raise
             return None
         return max(float(result.x[4]), 0.0) if str(result.status) == "Solved" else None
+
+
+def _clarabel_failure(exc: BaseException) -> bool:
+    """True for an exception that is Clarabel's numerical failure, not a programming error: one
+    of :data:`~constrained_tma.failures.NUMERICAL_FAILURES`, or the ``PanicException`` pyo3
+    raises (a ``BaseException``) when the Rust solver panics on numbers it cannot take. Its
+    plain ``Exception("Bad input data: ...")`` (dimensions that do not fit) is a bug here."""
+    if isinstance(exc, PROGRAMMING_ERRORS):
+        return False
+    return isinstance(exc, NUMERICAL_FAILURES) or type(exc).__name__ == "PanicException"
 
 
 @lru_cache(maxsize=64)

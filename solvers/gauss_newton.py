@@ -93,6 +93,7 @@ import warnings
 
 import numpy as np
 
+from constrained_tma.failures import CompiledPathWarning
 from constrained_tma.result import Status
 from constrained_tma.tolerances import ON_BOUND_RTOL
 
@@ -175,6 +176,9 @@ class GaussNewton(Solver):
             if not all(callable(getattr(bound.q, m, None)) for m in ("value", "gradient")):
                 raise ValueError(f"gauss-newton: constraint {bound.label!r} needs value and gradient callables")
 
+    def kernel(self, options) -> str:
+        return options["kernel"]
+
     def run(self, problem, x0, options) -> Outcome:
         if options["kernel"] == "compiled":
             try:
@@ -182,9 +186,9 @@ class GaussNewton(Solver):
 
                 if gauss_newton_batch.stack_key(problem) is not None:
                     return gauss_newton_batch.run([problem], x0[None, :], options)[0]
-            except Exception as exc:    # numba missing, or a fault of the compiled loop: the Python loop
+            except Exception as exc:  # noqa: BLE001 -- any fault of the compiled loop, named in the warning
                 warnings.warn(f"gauss-newton: the compiled loop failed ({type(exc).__name__}: {exc}); "
-                              f"solving with the Python loop", RuntimeWarning, stacklevel=2)
+                              f"solving with the Python loop", CompiledPathWarning, stacklevel=2)
         return _Iteration(problem, options).run(x0)
 
 
@@ -359,7 +363,8 @@ class _Iteration:
     def extras(self, x, detail: str) -> dict:
         labels = [b.label for b in self.bounds]
         active = [b.label for b in self.bounds if _on_bound(b, x)]
-        extras = {"lambda": float(np.max(self.lam, initial=0.0)), "lambdas": dict(zip(labels, self.lam.tolist())),
+        extras = {"kernel": "python", "lambda": float(np.max(self.lam, initial=0.0)),
+                  "lambdas": dict(zip(labels, self.lam.tolist())),
                   "lambda_initial": dict(zip(labels, self.lam0.tolist())), "halvings": self.halvings,
                   "active": active, "bound_active": bool(active), "curvature_rows": self.curvature_rows,
                   "corrections": self.corrections}

@@ -83,7 +83,7 @@ def _outcome(problem, x, counts, lam, lam0, on_bound, cost, options) -> Outcome:
     labels = [b.label for b in problem.bounds]
     active = [label for label, on in zip(labels, on_bound.tolist()) if on]
     lam, lam0 = lam.tolist(), lam0.tolist()
-    extras = {"lambda": max([0.0, *lam]), "lambdas": dict(zip(labels, lam)),
+    extras = {"kernel": "compiled", "lambda": max([0.0, *lam]), "lambdas": dict(zip(labels, lam)),
               "lambda_initial": dict(zip(labels, lam0)), "halvings": halvings, "active": active,
               "bound_active": bool(active), "curvature_rows": curved, "corrections": corrections}
     if detail:

@@ -27,7 +27,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from constrained_tma.jit import njit
 
 from .compiled_algebra import (JIT, basis_and_multipliers, column_products, cost_and_check, dot4, eigh4, finite,
                                finite_vector, gradient, hessian, householder, numpy_residuals, residuals,

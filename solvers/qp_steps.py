@@ -40,6 +40,8 @@ from functools import lru_cache
 import numpy as np
 from scipy import sparse
 
+from constrained_tma.failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS
+
 from .step_problem import (Cone, LinearRows, Step, StepProblem, failed, finite_step,  # noqa: F401
                            first_solved)
 
@@ -130,6 +132,7 @@ class BoxQpStep:
                              f"{', '.join(qpsolvers.available_solvers)}")
         self.qp_solver = qp_solver
         self.name = qp_solver
+        self.kernel = "daqp-direct" if qp_solver == "daqp" else f"qpsolvers:{qp_solver}"
         # Tight tolerances first; should the backend fail there (near convergence, where the
         # subproblem is at its most degenerate), its own defaults.
         self.options = [{**QP_OPTIONS.get(qp_solver, {}), **(qp_options or {})},
@@ -175,7 +178,10 @@ class BoxQpStep:
             with warnings.catch_warnings():  # backends warn on failure; the loop reports it
                 warnings.simplefilter("ignore")
                 solution = qpsolvers.solve_problem(qp, solver=self.qp_solver, **self.options[rung])
-        except Exception as exc:  # a backend refusing the problem is a failed step, not a crash
+        except PROGRAMMING_ERRORS:
+            raise
+        except (*NUMERICAL_FAILURES, qpsolvers.SolverError, qpsolvers.ProblemError) as exc:
+            # the backend refusing the numbers is a failed step; a TypeError or ParamError raises
             return failed(f"{self.qp_solver}: {type(exc).__name__}: {exc}")
         iterations = _qp_iterations(solution.extras or {})
         w = finite_step(solution.x)

@@ -203,6 +203,9 @@ class ScipyLeastSquares(Solver):
             raise ValueError(f"{self.name}: x_scale must be None, 'jac', or 1 or 4 positive numbers, "
                              f"got {options['x_scale']!r}")
 
+    def kernel(self, options) -> str:
+        return f"scipy.optimize.least_squares(method={options['method']!r})"
+
     def run(self, problem, x0, options) -> Outcome:
         failed, _, _ = _start(problem, x0)
         if failed:
@@ -228,6 +231,9 @@ class ScipySlsqp(Solver):
     def check(self, problem, options) -> None:
         _iteration_limit(self.name, options["max_iterations"])
         _positive_number(self.name, "ftol", options["ftol"])
+
+    def kernel(self, options) -> str:
+        return "scipy.optimize.minimize(method='SLSQP')"
 
     def run(self, problem, x0, options) -> Outcome:
         failed, f, jac = _start(problem, x0)

@@ -1,4 +1,4 @@
-"""``scipy-slsqp``'s numerical core without ``scipy.optimize.minimize``'s per-call wrappers.
+"""``scipy-slsqp``'s problem in the whitened variable, and the public ``minimize`` call that solves it.
 
 :class:`WhitenedProblem` is the problem SLSQP solves (:mod:`.scipy_` docstring): ``PI/2`` and
 the bound rows in the whitened variable ``z = U (x - x0)``, with
@@ -17,25 +17,18 @@ the bound rows in the whitened variable ``z = U (x - x0)``, with
 - ``PI`` at the returned point, when it was the last one evaluated (:meth:`WhitenedProblem.cost_at`),
   handed to the front door (``Outcome.cost``), which then need not evaluate the residuals again.
 
-:func:`slsqp` is ``minimize(method="SLSQP", jac=True)`` for inequality rows and no variable
-bounds: the same reverse-communication loop around SciPy's compiled SLSQP step
-(``scipy.optimize._slsqplib.slsqp``, private) as ``_minimize_slsqp``, with its memoization
-(``ScalarFunction`` and ``MemoizeJac``: a point is evaluated when x changes, and ``nfev``
-counts the cost evaluations) and workspace sizes, without the constraint standardization, the
-``ScalarFunction`` object and its per-evaluation copies and checks. Because that function is
-private, :func:`slsqp` first checks (once per process) that the loop gives ``minimize``'s
-result bit for bit on a small constrained problem, and otherwise calls ``minimize`` itself.
+:func:`slsqp` is ``scipy.optimize.minimize(method="SLSQP", jac=True)`` itself, SciPy's public
+call with its per-call overhead (its ``ScalarFunction`` memoization and constraint
+standardization): the baseline a user runs. (Until issue 18 a copy of ``_minimize_slsqp``'s
+loop drove SciPy's private compiled step; it gave the same iterates and is gone.)
 
-Measured against the previous version in the same run, and with each change undone alone
-(``python benchmarks/overhead_study.py --ablate``): the numbers are in the :mod:`.scipy_`
-docstring; in short 0.40-0.51 of the time on the figures' sweeps, of which the direct loop and
-the direct trtrs each buy about a third and :class:`FastRows` 2-4% with a bound.
+What the whitening, the direct trtrs and :class:`FastRows` buy: the :mod:`.scipy_` docstring
+(``python benchmarks/overhead_study.py --ablate``).
 """
 
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import get_lapack_funcs
@@ -43,21 +36,6 @@ from scipy.optimize import minimize
 
 _TRTRS, = get_lapack_funcs(("trtrs",), (np.zeros((4, 4)), np.zeros(4)))
 NOT_FINITE = "array must not contain infs or NaNs"  # solve_triangular's check_finite error
-
-# _minimize_slsqp's exit messages, by mode.
-EXIT_MODES = {
-    -1: "Gradient evaluation required (g & a)",
-    0: "Optimization terminated successfully",
-    1: "Function evaluation required (f & c)",
-    2: "More equality constraints than independent variables",
-    3: "More than 3*n iterations in LSQ subproblem",
-    4: "Inequality constraints incompatible",
-    5: "Singular matrix E in LSQ subproblem",
-    6: "Singular matrix C in LSQ subproblem",
-    7: "Rank-deficient equality constraint subproblem HFTI",
-    8: "Positive directional derivative for linesearch",
-    9: "Iteration limit reached",
-}
 
 
 def solve_upper(upper: np.ndarray, rhs: np.ndarray, trans: int = 0, finite: bool = False) -> np.ndarray:
@@ -195,110 +173,10 @@ class FastRows:
         return out
 
 
-class SlsqpResult:
-    """What the solver reads of SLSQP's result (the fields of scipy's OptimizeResult)."""
-
-    __slots__ = ("x", "fun", "nit", "nfev", "status", "message")
-
-    def __init__(self, x, fun, nit, nfev, status, message):
-        self.x, self.fun, self.nit, self.nfev, self.status, self.message = x, fun, nit, nfev, status, message
-
-
-def slsqp(fun_and_grad, z0, sides, sides_jacobian, m: int, maxiter: int, acc: float) -> SlsqpResult:
-    """``minimize(fun_and_grad, z0, jac=True, method="SLSQP", constraints=[m "ineq" sides],
-    options={"maxiter": maxiter, "ftol": acc})`` (module docstring)."""
-    if _loop_matches_minimize():
-        return _loop(fun_and_grad, z0, sides, sides_jacobian, m, maxiter, acc)
-    return _by_minimize(fun_and_grad, z0, sides, sides_jacobian, m, maxiter, acc)
-
-
-def _by_minimize(fun_and_grad, z0, sides, sides_jacobian, m, maxiter, acc) -> SlsqpResult:
+def slsqp(fun_and_grad, z0, sides, sides_jacobian, m: int, maxiter: int, acc: float):
+    """``scipy.optimize.minimize(fun_and_grad, z0, jac=True, method="SLSQP")`` with the ``m``
+    sides as one ``"ineq"`` constraint (none when ``m == 0``): SciPy's public call, its
+    overhead included, as a user would run it. Returns SciPy's ``OptimizeResult``."""
     constraints = [{"type": "ineq", "fun": sides, "jac": sides_jacobian}] if m else []
-    res = minimize(fun_and_grad, z0, jac=True, method="SLSQP", constraints=constraints,
-                   options={"maxiter": maxiter, "ftol": acc})
-    return SlsqpResult(res.x, res.fun, res.nit, res.nfev, res.status, res.message)
-
-
-def _loop(fun_and_grad, z0, sides, sides_jacobian, m, maxiter, acc) -> SlsqpResult:
-    """``_minimize_slsqp``'s loop for ``n`` variables, ``m`` inequalities, no equality, no bounds."""
-    from scipy.optimize._slsqplib import slsqp as step
-
-    x = np.array(z0, dtype=float).ravel()
-    n = x.size
-    if m:
-        sides(x)  # _minimize_slsqp counts the rows by evaluating them at the start
-    state = {"acc": acc, "alpha": 0.0, "f0": 0.0, "gs": 0.0, "h1": 0.0, "h2": 0.0, "h3": 0.0, "h4": 0.0,
-             "t": 0.0, "t0": 0.0, "tol": 10.0 * acc, "exact": 0, "inconsistent": 0, "reset": 0, "iter": 0,
-             "itermax": int(maxiter), "line": 0, "m": m, "meq": 0, "mode": 0, "n": n}
-    indices = np.zeros([max(m + 2 * n + 2, 1)], dtype=np.int32)
-    size = n * (n + 1) // 2 + 3 * m * n - (m + 5 * n + 7) * 0 + 9 * m + 8 * n * n + 35 * n + 28
-    if m == 0:
-        size += 2 * n * (n + 1)
-    buffer = np.zeros(max(size, 1), dtype=np.float64)
-    bound = np.full(n, np.nan)  # no variable bounds: NaN on both sides
-    # ScalarFunction's memo: a cost evaluation (counted) when x changes; the gradient with it.
-    last_x = x.tolist()  # compared as lists: np.array_equal's elementwise == (see WhitenedProblem)
-    fx, g = fun_and_grad(x.copy())
-    fresh_f = fresh_g = True
-    nfev = 1
-    mult = np.zeros([max(1, m + 2 * n + 2)], dtype=np.float64)
-    c_matrix = np.zeros([max(1, m), n], dtype=np.float64, order="F")
-    d = np.zeros([max(1, m)], dtype=np.float64)
-    if m:
-        c_matrix[:m, :] = sides_jacobian(x)
-        d[:m] = sides(x)
-    while True:
-        step(state, fx, g, c_matrix, d, x, mult, bound, bound, buffer, indices)
-        mode = state["mode"]
-        if mode == 1:
-            if x.tolist() != last_x:
-                last_x, fresh_f, fresh_g = x.tolist(), False, False
-            if not fresh_f:
-                fx, g_new = fun_and_grad(x.copy())
-                nfev += 1
-                fresh_f = True
-                pending = g_new
-            if m:
-                d[:m] = sides(x)
-        if mode == -1:
-            if x.tolist() != last_x:
-                last_x, fresh_f, fresh_g = x.tolist(), False, False
-                pending = fun_and_grad(x.copy())[1]  # MemoizeJac evaluates; nfev does not count
-            if not fresh_g:
-                g = pending
-                fresh_g = True
-            if m:
-                c_matrix[:m, :] = sides_jacobian(x)
-        if abs(mode) != 1:
-            break
-    return SlsqpResult(x, fx, state["iter"], nfev, mode, EXIT_MODES[mode])
-
-
-@lru_cache(maxsize=1)
-def _loop_matches_minimize() -> bool:
-    """True when :func:`_loop` gives ``minimize``'s x, cost, counts and status bit for bit on a
-    small problem with an active inequality (and one without rows), here."""
-    def fun(z):
-        r = np.array([10.0 * (z[1] - z[0] ** 2), 1.0 - z[0], z[2] - 0.5, 0.1 * z[3]])
-        jac = np.array([[-20.0 * z[0], 10.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0],
-                        [0.0, 0.0, 0.0, 0.1]])
-        return 0.5 * float(r @ r), jac.T @ r
-
-    def sides(z):
-        return np.array([1.0 - z[0] ** 2 - z[1] ** 2, z[2] + 2.0])
-
-    def sides_jacobian(z):
-        return np.array([[-2.0 * z[0], -2.0 * z[1], 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
-
-    start = np.array([-1.2, 1.0, 3.0, 1.0])
-    try:
-        for m in (2, 0):
-            for maxiter in (100, 3):
-                a = _loop(fun, start, sides, sides_jacobian, m, maxiter, 1e-12)
-                b = _by_minimize(fun, start, sides, sides_jacobian, m, maxiter, 1e-12)
-                if not (np.array_equal(a.x, b.x) and a.fun == b.fun and (a.nit, a.nfev, a.status)
-                        == (b.nit, b.nfev, b.status) and a.message == b.message):
-                    return False
-        return True
-    except Exception:  # a SciPy whose private SLSQP step differs: minimize() itself
-        return False
+    return minimize(fun_and_grad, z0, jac=True, method="SLSQP", constraints=constraints,
+                    options={"maxiter": maxiter, "ftol": acc})

@@ -304,7 +304,7 @@ class _Sqp(Solver):
                 status, detail = Status.STALLED, "trust region collapsed"
                 break
 
-        extras = {"qp_solver": stepper.name, "trust_radius": delta,
+        extras = {"qp_solver": stepper.name, "kernel": stepper.kernel, "trust_radius": delta,
                   "penalties": {label: float(p) for label, p in zip(bound_set.labels, mu.tolist())},
                   "penalty": float(np.max(mu * scales)) if m else 0.0, **tally.report()}
         if detail:

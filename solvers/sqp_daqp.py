@@ -21,6 +21,8 @@ from ctypes import c_int
 
 import numpy as np
 
+from constrained_tma.failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS
+
 from .step_problem import LinearRows, Step, StepProblem, failed, finite_step
 
 
@@ -63,7 +65,9 @@ def solve_daqp(rows: LinearRows, data: tuple, options: dict) -> Step:
     options.pop("verbose", None)
     try:
         w, _, exitflag, info = daqp.solve(*data, primal_start=start, **options)
-    except Exception as exc:  # a backend refusing the problem is a failed step, not a crash
+    except PROGRAMMING_ERRORS:
+        raise
+    except NUMERICAL_FAILURES as exc:  # DAQP refusing the numbers is a failed step; a TypeError raises
         return failed(f"daqp: {type(exc).__name__}: {exc}")
     w = finite_step(w) if exitflag > 0 else None
     if w is None:

@@ -362,7 +362,18 @@ def test_polar_jacobian_matches_finite_differences_of_polar_state(paper_problem)
 def test_crlb_std_of_fixed_speed_has_no_speed_spread(paper_problem):
     problem, truth = paper_problem
     free, fixed = an.crlb_std(problem, truth), an.crlb_std(problem, truth, speed_fixed=True)
-    assert fixed["speed"] <= 1e-6 * free["speed"]
+    # Exactly zero in exact arithmetic; computed, the speed variance g C g^T (g the speed row of
+    # the polar Jacobian, C = R R^T the bound, R = B U^-1) carries the rounding of its 16-term sum
+    # and of C's 3-term products, at most c eps |g| (|R| |R|^T) |g|^T with c ~ 19; by
+    # Cauchy-Schwarz |R| |R|^T <= sqrt(diag C) sqrt(diag C)^T. The basis B is orthogonal to g only
+    # to ~c eps |g|, which adds (c eps |g|)^2 trace(C). Take c = 32.
+    covariance = an.crlb(problem, truth, speed_fixed=True)
+    g = an.polar_jacobian(problem, truth)[2]
+    c_eps = 32 * np.finfo(float).eps
+    spread = np.abs(g) @ np.sqrt(np.diag(covariance))
+    roundoff = np.sqrt(c_eps * spread ** 2 + (c_eps * np.linalg.norm(g)) ** 2 * np.trace(covariance))
+    assert fixed["speed"] <= roundoff
+    assert roundoff <= 1e-4 * free["speed"]   # and that round-off is far below the free bound's spread
     for name in ("range", "bearing", "course"):
         assert 0.0 < fixed[name] <= free[name] * (1 + 1e-9)
 

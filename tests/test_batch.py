@@ -22,6 +22,7 @@ import constrained_tma as ctma
 from catalogue import STRAIGHT, near, straight_problems, straight_scenario
 from constrained_tma import Constraint, UserFunctional, bearing_at, course, offset_at, range_at, speed
 from constrained_tma.batch import solve_batch
+from constrained_tma.failures import CompiledPathWarning
 from constrained_tma.harness import realization_seed
 
 X_RTOL = 1e-9
@@ -242,10 +243,15 @@ def test_a_failing_compiled_loop_hands_its_stack_to_the_python_loop(monkeypatch)
         raise RuntimeError("boom")
 
     monkeypatch.setattr(gauss_newton_batch, "run", fail)
-    with pytest.warns(RuntimeWarning, match="Python loop"):
-        assert_same(solve_batch(problems), python, "raised")
-    with pytest.warns(RuntimeWarning, match="Python loop"):
-        assert_same([ctma.solve(p) for p in problems], python, "raised in solve")
+    with pytest.warns(CompiledPathWarning, match="Python loop"):
+        batch = solve_batch(problems)
+    assert_same(batch, python, "raised")
+    with pytest.warns(CompiledPathWarning, match="Python loop"):
+        single = [ctma.solve(p) for p in problems]
+    assert_same(single, python, "raised in solve")
+    assert {r.extras["kernel"] for r in batch + single} == {"python"}    # the Result says which loop ran
+    with pytest.raises(CompiledPathWarning):   # outside pytest.warns the suite's filter makes it an error
+        ctma.solve(problems[0])
 
 
 def test_python_kernel_is_solved_one_at_a_time(monkeypatch):
@@ -283,3 +289,34 @@ def test_validation_as_solve():
     with pytest.raises(ValueError, match="unknown solver"):
         solve_batch(problems, "no-such-solver")
     assert solve_batch([]) == []
+
+
+def test_numba_caches_outside_the_installed_package(tmp_path):
+    """numba's cache goes to the user's cache folder (constrained_tma.jit), never beside the
+    package's files, whose leftovers outlive ``pip uninstall`` and break a later install."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import constrained_tma
+
+    package = Path(constrained_tma.__file__).parent
+    roots = [package, Path(constrained_tma.solvers.__file__).parent]
+
+    def cached_beside_the_package():
+        return {p for root in roots for p in root.rglob("*.nb[ic]")}
+
+    before = cached_beside_the_package()
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "CTMA_CACHE", "NUMBA_DISABLE_JIT")}
+    env["XDG_CACHE_HOME"] = str(tmp_path)
+    script = ("import constrained_tma as ctma, numba\n"
+              "p = ctma.load_scenario('fig6').realize(frequency=1.0).modes['equality']\n"
+              "r = ctma.solve(p)\n"
+              "print(r.extras['kernel'], numba.config.CACHE_DIR)\n")
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    kernel, cache_dir = done.stdout.split()
+    assert kernel == "compiled" and Path(cache_dir) == tmp_path / "constrained-tma" / "numba"
+    assert any(Path(cache_dir).rglob("*.nbi"))           # the machine code went there
+    assert cached_beside_the_package() == before         # and nothing new beside the package

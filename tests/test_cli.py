@@ -84,6 +84,19 @@ def test_sweep_then_figure_from_its_table(tmp_path, capsys):
     assert png.stat().st_size > 0
 
 
+def test_a_programming_error_in_a_sweep_is_one_line_and_exit_1(tmp_path, capsys, monkeypatch):
+    from constrained_tma import harness
+
+    def broken(problems, solver, **options):
+        raise TypeError("unsupported operand type(s) for +: 'float' and 'NoneType'")
+
+    monkeypatch.setattr(harness, "solve_batch", broken)
+    scn = scenario_file(tmp_path, lines=TINY_GRID)
+    code, stdout, err = run_cli(capsys, "sweep", scn, "--out", tmp_path / "fig6.parquet", "--workers", "1", "--quiet")
+    assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert err.startswith("ctma: internal error: TypeError: unsupported operand") and "saved" in err
+
+
 def test_figure_selects_one_noise_level(tmp_path, capsys):
     pytest.importorskip("matplotlib")
     grid = {**TINY_GRID, "runs = 1": "runs = 2\ndelay_std_s = [1e-5, 5e-5]"}

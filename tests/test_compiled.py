@@ -57,6 +57,7 @@ def assert_agree(problems, where, **options):
     same_iterations = 0
     for k, (problem, c, p) in enumerate(zip(problems, compiled, python)):
         tag = f"{where} problem {k}"
+        assert (c.extras["kernel"], p.extras["kernel"]) == ("compiled", "python"), tag   # not Python twice
         assert c.status is p.status, (tag, c.message, p.message)
         same_iterations += c.iterations == p.iterations
         if not p.success:
@@ -174,6 +175,24 @@ def test_dependent_gradient_gets_no_multiplier():
     np.testing.assert_allclose(python_mu, mu, rtol=1e-12, atol=1e-15)
     fitted = grads.T @ mu
     np.testing.assert_allclose(fitted, grads.T @ np.linalg.lstsq(grads.T, rhs, rcond=None)[0], atol=1e-12)
+
+
+@pytest.mark.parametrize("angle", [1e-4, 1e-6, 1e-8])
+def test_nearly_dependent_gradients_keep_both_multipliers(angle):
+    """Two gradients an angle apart (range and offset near broadside): above DEPENDENT_RTOL
+    (1e-10) both are independent and the multipliers are the exact ones, (a, b) for a rhs
+    a g1 + b g2; the condition number is ~1/angle, so the error is ~eps/angle."""
+    g1, g2 = np.array([0.0, 0.0, 1.0, 0.0]), np.array([0.0, angle, 1.0, 0.0])
+    grads = np.array([g1, g2])
+    a, b = 0.75, -1.25
+    rhs = a * g1 + b * g2
+    basis, mu = np.empty((4, 4)), np.empty(2)
+    assert algebra.basis_and_multipliers(grads, 2, rhs, basis, mu) == 2
+    python_basis, python_mu = rows.basis_and_multipliers(grads, rhs)
+    assert len(python_basis) == 2
+    tol = 1e2 * np.finfo(float).eps / angle
+    np.testing.assert_allclose(mu, [a, b], rtol=tol)
+    np.testing.assert_allclose(python_mu, [a, b], rtol=tol)
 
 
 def test_residuals_and_functionals_against_the_problem():

@@ -70,15 +70,35 @@ def test_numerical_failure_returns_a_failed_result(problem):
     assert not res.success and res.status is ctma.Status.NUMERICAL_ERROR
 
 
-def test_a_raising_solver_becomes_a_solver_error(problem, monkeypatch):
+@pytest.mark.parametrize("error, status", [
+    (np.linalg.LinAlgError("boom"), ctma.Status.NUMERICAL_ERROR),   # LAPACK: the arithmetic failed
+    (FloatingPointError("boom"), ctma.Status.NUMERICAL_ERROR),
+    (RuntimeError("boom"), ctma.Status.SOLVER_ERROR),               # CasADi's error type
+    (ValueError("boom"), ctma.Status.SOLVER_ERROR),                 # SciPy refusing non-finite numbers
+])
+def test_a_numerical_failure_becomes_a_failed_result(problem, monkeypatch, error, status):
     impl = solvers.get_solver("gauss-newton")
 
     def explode(*args, **kwargs):
-        raise np.linalg.LinAlgError("boom")
+        raise error
 
     monkeypatch.setattr(impl, "run", explode)
     res = ctma.solve(problem, "gauss-newton")
-    assert res.status is ctma.Status.SOLVER_ERROR and "LinAlgError: boom" in res.message
+    assert res.status is status and f"{type(error).__name__}: boom" in res.message
+    assert res.extras["kernel"] == "compiled"   # the implementation that was running
+
+
+@pytest.mark.parametrize("error", [TypeError("boom"), AttributeError("boom"), NameError("boom"), KeyError("boom"),
+                                   ImportError("boom"), NotImplementedError("boom"), RecursionError("boom")])
+def test_a_programming_error_raises(problem, monkeypatch, error):
+    impl = solvers.get_solver("gauss-newton")
+
+    def explode(*args, **kwargs):
+        raise error
+
+    monkeypatch.setattr(impl, "run", explode)
+    with pytest.raises(type(error), match="boom"):
+        ctma.solve(problem, "gauss-newton")
 
 
 def test_success_beyond_the_feasibility_tolerance_is_downgraded(problem, monkeypatch):

@@ -150,14 +150,18 @@ def test_paper_iteration_is_the_one_the_figure_7a_limitation_was_measured_with()
     assert paper.extras["lambdas"]["speed"] >= 1e20 * paper.extras["lambda_initial"]["speed"]
 
 
-def test_curvature_row_of_a_speed_bound_is_the_closed_form():
-    """For speed, the PSD part of (mu/2) Hess S is the single row sqrt(mu / 2S) [0, 0, t]."""
+@pytest.mark.parametrize("scale, pulls", [(0.7, True), (1.3, False)])
+def test_curvature_row_of_a_speed_bound_is_the_closed_form(scale, pulls):
+    """For speed, the PSD part of (mu/2) Hess S is the single row sqrt(mu / 2S) [0, 0, t], t the
+    unit tangent of the speed circle, mu = -grad PI . grad S the multiplier: below the bound
+    (speed 0.7 S_true, the data pull to faster, mu > 0) that row; above it (1.3 S_true, mu < 0)
+    the curvature is negative and no row is added."""
     from constrained_tma.solvers.gauss_newton import GaussNewton, _Iteration
     from constrained_tma.solvers.gauss_newton_rows import curvature_rows
 
     case = figure_scenario("rotation", 5e-3).realize(frequency=1.0)
     problem = case.modes["equality"]
-    x = np.array([*case.truth[:2], 1.3 * case.truth[2], 0.9 * case.truth[3]])
+    x = np.array([*case.truth[:2], scale * case.truth[2], scale * case.truth[3]])
     f, jac = problem.residuals_and_jacobian(x)
     iteration = _Iteration(problem, {**GaussNewton.defaults})
     values = iteration.values(x)
@@ -169,11 +173,14 @@ def test_curvature_row_of_a_speed_bound_is_the_closed_form():
     grad_pi = 2.0 * jac.T @ f
     mu = -float(grad_pi @ grad_s)                       # |grad S| = 1
     tangent = np.array([0.0, 0.0, -v[1] / s, v[0] / s])
-    if mu <= 0.0:
+    assert (mu > 0.0) is pulls
+    if not pulls:
         assert rows is None
-    else:
-        expected = (mu / (2.0 * s)) * np.outer(tangent, tangent)
-        np.testing.assert_allclose(rows.T @ rows, expected, rtol=1e-8, atol=1e-12 * np.abs(expected).max())
+        return
+    expected = (mu / (2.0 * s)) * np.outer(tangent, tangent)
+    assert rows.shape == (1, 4)
+    # rows^T rows is a product of rounded eigen-solver output: rounding of order 1e3 eps of its size.
+    np.testing.assert_allclose(rows.T @ rows, expected, rtol=0, atol=1e3 * np.finfo(float).eps * np.abs(expected).max())
 
 
 def test_options_are_checked_before_solving():

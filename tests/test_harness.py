@@ -9,6 +9,7 @@ import pytest
 import constrained_tma as ctma
 from constrained_tma import harness, storage
 from constrained_tma.executors import DaskExecutor, ProcessExecutor, SerialExecutor, make_executor
+from constrained_tma.failures import CompiledPathWarning
 from constrained_tma.solvers import get_solver
 from constrained_tma.solvers import gauss_newton_batch
 from constrained_tma.solvers.gauss_newton import GaussNewton
@@ -214,7 +215,7 @@ def test_solver_raising_inside_run_gives_failed_rows_and_the_sweep_completes(mon
 
     monkeypatch.setattr(GaussNewton, "run", run)
     monkeypatch.setattr(gauss_newton_batch, "run", run_batch)
-    with pytest.warns(RuntimeWarning, match="boom in the bounded stack"):
+    with pytest.warns(CompiledPathWarning, match="boom in the bounded stack"):
         table = harness.sweep(tiny(runs=1), ["gauss-newton"])
     bounded = table[table["mode"] != "unconstrained"]
     assert len(table) == len(FREQUENCIES) * 3
@@ -224,31 +225,45 @@ def test_solver_raising_inside_run_gives_failed_rows_and_the_sweep_completes(mon
 
 
 @pytest.mark.parametrize("solver", ["gauss-newton", "sqp-box"])
-def test_exception_past_the_front_door_gives_failed_rows_with_nan_estimates(monkeypatch, solver):
-    """An exception out of ``solve`` (sqp-box: one task at a time) or out of ``solve_batch``
-    (gauss-newton: then its tasks are solved one at a time) fails only the tasks it hits."""
+def test_a_programming_error_stops_the_sweep_and_keeps_the_finished_batches(tmp_path, monkeypatch, solver):
+    """A TypeError out of ``solve`` (sqp-box: one task at a time) or out of ``solve_batch``
+    (gauss-newton) is a bug, not a failed task: the sweep stops on it, the batches finished
+    before it stay in the store, and the rerun (bug fixed) solves only what is left."""
     real_solve, real_batch = harness.solve, harness.solve_batch
+    bad_frequency = FREQUENCIES[-1]
+
+    def hit(problem):
+        return problem.speed_bounds == (0.0, 0.03) and bad[0] == bad_frequency   # the last batch only
 
     def solve(problem, solver, **options):
-        if problem.speed_bounds == (0.0, 0.03):
-            raise MemoryError("out of memory in the inequality solve")
+        if hit(problem):
+            raise TypeError("a bug in the inequality solve")
         return real_solve(problem, solver, **options)
 
     def solve_batch(problems, solver, **options):
-        if any(p.speed_bounds == (0.0, 0.03) for p in problems):
-            raise MemoryError("out of memory in the batch")
+        if any(hit(p) for p in problems):
+            raise TypeError("a bug in the batch")
         return real_batch(problems, solver, **options)
 
+    real_realize = ctma.Scenario.realize
+    bad = [None]
+
+    def realize(self, frequency=None, *args, **kwargs):
+        bad[0] = frequency
+        return real_realize(self, frequency, *args, **kwargs)
+
+    monkeypatch.setattr(ctma.Scenario, "realize", realize)
     monkeypatch.setattr(harness, "solve", solve)
     monkeypatch.setattr(harness, "solve_batch", solve_batch)
-    table = harness.sweep(tiny(runs=1), [solver])
-    failed = table[table["mode"] == "inequality"]
-    assert len(table) == len(FREQUENCIES) * 3 and not failed["success"].any()
-    assert failed["message"].str.startswith("MemoryError: out of memory in the inequality").all()
-    assert failed[["x_rx", "est_range", "err_range", "cost"]].isna().all().all()
-    assert failed["true_range"].notna().all()
-    others = table[table["mode"] != "inequality"]
-    assert (others["status"] != "SOLVER_ERROR").all() and others[["x_rx", "cost"]].notna().all().all()
+    out = tmp_path / "t.parquet"
+    with pytest.raises(TypeError, match="a bug in the"):
+        harness.sweep(tiny(runs=1), [solver], out=out, batch=1)
+    parts = sorted((tmp_path / "t.parquet.parts").glob("part-*.parquet"))
+    assert len(parts) == len(FREQUENCIES) - 1        # every batch before the bad one is kept
+    monkeypatch.setattr(harness, "solve", real_solve)
+    monkeypatch.setattr(harness, "solve_batch", real_batch)
+    table = harness.sweep(tiny(runs=1), [solver], out=out, batch=1)
+    assert len(table) == len(FREQUENCIES) * 3 and table["success"].all()
 
 
 def test_batched_tasks_give_the_rows_of_one_task_at_a_time(monkeypatch):

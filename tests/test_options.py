@@ -115,3 +115,48 @@ def test_one_iteration_stops_at_the_limit(solver, mode, fig6):
     res = ctma.solve(fig6.problem if mode == "unconstrained" else fig6.modes[mode], solver, max_iterations=1)
     assert (res.status, res.iterations) == (ctma.Status.MAX_ITERATIONS, 1)
     assert not res.success
+
+
+# -- every option has an effect --------------------------------------------------------------
+# For each option a value that changes the Result on figure 7a's hardest point (rotation
+# theta0 = 0.005 rad, f_n = 1, the speed equality; scipy-lsq unconstrained) against the
+# defaults: an option that a solver accepted and ignored would give the same Result and fail
+# here. (max_iterations: test_one_iteration_stops_at_the_limit.) gtol of scipy-lsq is absolute
+# on the gradient J^T f, ~7 at the default's optimum here: a value above that stops sooner.
+EFFECT = {
+    "gauss-newton": {"rtol": 1e-2, "xtol": 1e-2, "feas_rtol": 1e-2, "lambda_init": 1e-6, "lambda_growth": 2.0,
+                     "lambda_cap": 10.0, "max_halvings": 0, "slack": "paper", "curvature": False,
+                     "second_order_correction": False, "kernel": "python"},
+    "ipopt": {"tol": 1e-3, "hessian": "exact", "phase_one": False},
+    "sqp-box": {"tol": 1e-3, "feas_rtol": 1e-16, "initial_trust_radius": 1e-3, "qp_options": {"primal_tol": 1e-3},
+                "qp_solver": "quadprog"},
+    "sqp-soc": {"tol": 1e-3, "feas_rtol": 1e-16, "initial_trust_radius": 1e-3,
+                "qp_options": {"tol_gap_abs": 1e-3, "tol_gap_rel": 1e-3}, "via": "cvxpy"},
+    "scipy-lsq": {"method": "lm", "ftol": 1e-2, "xtol": 1e-2, "gtol": 1e4, "x_scale": "jac"},
+    "scipy-slsqp": {"ftol": 1e-3},
+}
+
+
+@pytest.fixture(scope="module")
+def fig7a_hard():
+    return ctma.load_scenario("fig7").realize(frequency=1.0, amplitude=5e-3)
+
+
+def _outcome(result):
+    return (result.x.tobytes(), result.iterations, result.evaluations, result.status, result.extras.get("kernel"))
+
+
+def test_every_option_has_an_effect_case():
+    for name in solvers.names():
+        assert set(EFFECT[name]) == set(solvers.get_solver(name).defaults) - {"max_iterations"}, name
+
+
+@pytest.mark.parametrize("solver, option", [solver_param(s, o) for s in EFFECT for o in EFFECT[s]])
+def test_every_option_changes_the_result(solver, option, fig7a_hard):
+    value = EFFECT[solver][option]
+    if option in ("qp_solver", "via"):
+        pytest.importorskip({"quadprog": "quadprog", "cvxpy": "cvxpy"}[value])
+    problem = fig7a_hard.problem if solver == "scipy-lsq" else fig7a_hard.modes["equality"]
+    default = ctma.solve(problem, solver)
+    changed = ctma.solve(problem, solver, **{option: value})
+    assert _outcome(changed) != _outcome(default), (solver, option, value)

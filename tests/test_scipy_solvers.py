@@ -423,61 +423,7 @@ def test_lsq_refuses_any_constraint(fig6, constraints):
     assert "with_constraints()" in str(error.value)
 
 
-# -- scipy-slsqp without minimize()'s wrappers (solvers/scipy_slsqp.py) ----------------------------
-# The reference is scipy itself: minimize(method="SLSQP") and solve_triangular, called here on
-# the same functions. The direct loop must give their numbers bit for bit (same x, cost, counts).
-def _slsqp_reference(whitened, maxiter=100, ftol=1e-12):
-    constraints = ([{"type": "ineq", "fun": whitened.sides, "jac": whitened.sides_jacobian}]
-                   if whitened.size else [])
-    return minimize(whitened.half_cost_and_gradient, np.zeros(4), jac=True, method="SLSQP",
-                    constraints=constraints, options={"maxiter": maxiter, "ftol": ftol})
-
-
-def _whitened(problem):
-    from constrained_tma.solvers import scipy_
-
-    f, jac = problem.residuals_and_jacobian(problem.x0)
-    return scipy_._whitened_problem(problem, problem.x0, f, jac)
-
-
-@pytest.mark.parametrize("frequency", [0.25, 1.0, 8.0])
-@pytest.mark.parametrize("mode", ["unconstrained", "equality", "inequality", "course+range", "stalls"])
-@pytest.mark.parametrize("maxiter", [100, 3])
-def test_slsqp_loop_is_minimize_bit_for_bit(frequency, mode, maxiter):
-    from constrained_tma.solvers import scipy_slsqp
-
-    case = ctma.load_scenario("fig6").realize(frequency=frequency, amplitude=1e-3)
-    if mode == "course+range":   # several rows, both sides of some
-        problem = case.problem.with_constraints(Constraint(course(), 40.0, 60.0), Constraint(range_at(0.0), None, 80.0))
-    elif mode == "stalls":       # far from the data: at 8 Hz PI ~ 7e4, SLSQP stops in mode 8 at acc = 1e-12
-        problem = case.problem.with_constraints(Constraint(speed(), 0.005, 0.005))
-    else:
-        problem = case.modes[mode]
-    whitened = _whitened(problem)
-    ours = scipy_slsqp._loop(whitened.half_cost_and_gradient, np.zeros(4), whitened.sides, whitened.sides_jacobian,
-                             whitened.size, maxiter, 1e-12)
-    reference = _slsqp_reference(_whitened(problem), maxiter)
-    assert np.array_equal(ours.x, reference.x)
-    assert ours.fun == reference.fun
-    assert (ours.nit, ours.nfev, ours.status, ours.message) == (reference.nit, reference.nfev, reference.status,
-                                                                reference.message)
-
-
-def test_slsqp_without_the_direct_loop_gives_the_same_results(monkeypatch):
-    # Should SciPy's private SLSQP step change, the solver calls minimize() itself: same Result.
-    from constrained_tma.solvers import scipy_slsqp
-
-    case = ctma.load_scenario("fig6").realize(frequency=8.0, amplitude=1e-3)
-    problems = [*case.modes.values(), case.problem.with_constraints(Constraint(speed(), 0.005, 0.005))]
-    direct = [ctma.solve(p, "scipy-slsqp") for p in problems]
-    monkeypatch.setattr(scipy_slsqp, "_loop_matches_minimize", lambda: False)
-    for p, a in zip(problems, direct):
-        b = ctma.solve(p, "scipy-slsqp")
-        assert np.array_equal(a.x, b.x)
-        assert (a.status, a.iterations, a.evaluations, a.extras) == (b.status, b.iterations, b.evaluations, b.extras)
-    assert any("ftol_floor" in r.extras for r in direct)  # the rerun after mode 8 is covered
-
-
+# -- scipy-slsqp's direct trtrs (solvers/scipy_slsqp.py): scipy's solve_triangular is the reference --
 @pytest.mark.parametrize("trans", [0, 1])
 @pytest.mark.parametrize("columns", [None, 3])
 @pytest.mark.parametrize("order", ["C", "F"])
