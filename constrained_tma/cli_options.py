@@ -247,7 +247,7 @@ def read_sweep_table(path):
         return read_table(path), (read_provenance(path) or {}).get("scenario")
     except StoreError:  # no such file, a wrong suffix: already one line naming it
         raise
-    except Exception:  # pandas/pyarrow on a file that is not a sweep table (a CSV of other columns)
+    except (ValueError, KeyError, TypeError, OSError):  # pandas/pyarrow on a file that is not a sweep table
         raise ValueError(f"{path}: not a sweep table (ctma sweep --out writes one)") from None
 
 

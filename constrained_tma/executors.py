@@ -194,7 +194,7 @@ class DaskExecutor(Executor):
         else:
             try:
                 self._client = Client(address, timeout=f"{timeout}s")
-            except Exception as exc:  # OSError (timeout, refused), ValueError (malformed address), ...
+            except (OSError, ValueError) as exc:  # timeout or refused (OSError), a malformed address
                 detail = " ".join(str(exc).split()) or type(exc).__name__
                 raise ExecutorError(f"cannot reach the Dask scheduler at {address!r} "
                                     f"within {timeout:g} s: {detail}") from None

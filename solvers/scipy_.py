@@ -64,21 +64,15 @@ scipy-slsqp
     reference on the general-bounds catalogue. fig6's own modes (``PI ~ 1e2-1e3``) converge
     at 1e-12 directly.
 
-    Per-solve overhead (:mod:`.scipy_slsqp`): SLSQP's own work is small here (a 4-variable
-    step, ~10 us), so what surrounded it was most of the time. The same iterates, bit for bit
-    (x, cost, iterations and evaluations identical on the 762 problems below), now come from
-    SciPy's compiled SLSQP step driven directly, LAPACK ``trtrs`` called as
-    ``solve_triangular`` calls it, one ``x(z)`` per point shared by the cost and the rows, the
-    start's residuals and Jacobian reused, and the norm and linear rows evaluated without the
-    generic loop. Median ms per solve, before -> after (``python benchmarks/overhead_study.py
-    --sets fig8 fig6 fig7 catalogue crlb --ablate``: runs 0-3, fastest of 3, interleaved):
-    fig8 unconstrained 2.74 -> 1.32, equality 6.40 -> 2.57, inequality 4.38 -> 1.76; fig6
-    3.01 -> 1.40, 5.94 -> 2.40, 4.26 -> 1.69; catalogue 7.11 -> 1.92; crlb 0.40-0.51 of
-    before. Each change undone alone (fig8, ms added back): the direct loop 0.62 / 1.14 /
-    0.79 (unconstrained / equality / inequality), the direct trtrs 0.74 / 1.46 / 1.06, the
-    fast rows 0.02 / 0.10 / 0.07. Against the user's SciPy code of issue 11 in the same run:
-    0.75-0.86x of ``least_squares`` unconstrained (1.1x on crlb) and 0.31-0.43x of SLSQP
-    with the speed bound.
+    Per-solve overhead (:mod:`.scipy_slsqp`): SLSQP's own step is small on 4 variables
+    (~10 us), so what surrounds it is most of the time. The solver calls SciPy's public
+    ``minimize(method="SLSQP")``, its overhead included (the baseline a user runs); around it
+    one ``x(z)`` per point is shared by the cost and the rows, the start's residuals and
+    Jacobian are reused, LAPACK ``trtrs`` is called as ``solve_triangular`` calls it, and the
+    norm and linear rows are evaluated without the generic loop (each measured by
+    ``python benchmarks/overhead_study.py --ablate``). The copy of ``_minimize_slsqp``'s loop
+    around SciPy's private step that issue 11 added (0.62 / 1.14 / 0.79 ms a solve less on
+    fig8 unconstrained / equality / inequality) was removed by issue 18.
 
 Status codes are mapped through :data:`LSQ_STATUS` and :data:`SLSQP_STATUS` (fallback
 ``SOLVER_ERROR``); scipy's message goes to ``extras["detail"]`` when not a success.

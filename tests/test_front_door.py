@@ -34,6 +34,10 @@ def test_unknown_option_names_the_valid_ones(problem):
         ctma.solve(problem, "gauss-newton", x0=[1.0, 2.0])
 
 
+# Solvers' run() is patched on the class: patching the registry's instance leaves a bound method
+# on the instance after the undo with pytest 8.0, which then hides a later test's class patch.
+
+
 def test_missing_dependency_raises_import_error_with_hint(monkeypatch):
     monkeypatch.setitem(solvers.REGISTRY, "phantom", ("gauss_newton", "GaussNewton", ("no_such_pkg_xyz",), "no-such-pkg"))
     solvers.get_solver.cache_clear()
@@ -82,7 +86,7 @@ def test_a_numerical_failure_becomes_a_failed_result(problem, monkeypatch, error
     def explode(*args, **kwargs):
         raise error
 
-    monkeypatch.setattr(impl, "run", explode)
+    monkeypatch.setattr(type(impl), "run", explode)
     res = ctma.solve(problem, "gauss-newton")
     assert res.status is status and f"{type(error).__name__}: boom" in res.message
     assert res.extras["kernel"] == "compiled"   # the implementation that was running
@@ -96,7 +100,7 @@ def test_a_programming_error_raises(problem, monkeypatch, error):
     def explode(*args, **kwargs):
         raise error
 
-    monkeypatch.setattr(impl, "run", explode)
+    monkeypatch.setattr(type(impl), "run", explode)
     with pytest.raises(type(error), match="boom"):
         ctma.solve(problem, "gauss-newton")
 
@@ -106,7 +110,7 @@ def test_success_beyond_the_feasibility_tolerance_is_downgraded(problem, monkeyp
     from constrained_tma.solvers.base import Outcome
 
     truth = straight_scenario("paper-fig3").truth()
-    monkeypatch.setattr(impl, "run", lambda p, x0, o: Outcome(truth, ctma.Status.SUCCESS, 1, 1))
+    monkeypatch.setattr(type(impl), "run", lambda self, p, x0, o: Outcome(truth, ctma.Status.SUCCESS, 1, 1))
     bounded = problem.with_speed_bounds(0.0, 0.005)          # the truth's speed 0.01 violates it
     res = ctma.solve(bounded, "gauss-newton")
     # max_violation is dimensionless: violation 0.005 L/s over the speed scale S_max = 0.005 L/s;
@@ -120,7 +124,7 @@ def test_violations_are_reported_per_label_over_each_scale(problem, monkeypatch)
     from constrained_tma.solvers.base import Outcome
 
     truth = straight_scenario("paper-fig3").truth()      # speed 0.01 L/s, course 45 deg
-    monkeypatch.setattr(impl, "run", lambda p, x0, o: Outcome(truth, ctma.Status.SUCCESS, 1, 1))
+    monkeypatch.setattr(type(impl), "run", lambda self, p, x0, o: Outcome(truth, ctma.Status.SUCCESS, 1, 1))
     bounded = problem.with_constraints(ctma.Constraint(ctma.speed(), 0.0, 0.02),
                                        ctma.Constraint(ctma.course(), 50.0, 60.0, label="heading band"))
     res = ctma.solve(bounded, "gauss-newton")

@@ -202,3 +202,22 @@ def test_inequality_estimate_equals_unconstrained_inside_the_bounds():
         else:
             assert res.extras["bound_active"], f
     assert 0 < inside < 61
+
+
+# Starts (off the fix) from which the paper's iteration meets a halved step whose decrease is
+# below rtol far from the optimum, on figure 8's inequality (f_n = 1, seed 1): a crawl, not a
+# stationary point. Taking it for convergence stops at cost 607.7159, 1.5e-3 relative above the
+# minimum ipopt reaches from the same start (606.8223); the stop rule (a small decrease counts
+# only for a full step, z == 1) goes on to that minimum.
+CRAWL_STARTS = [[85.71029252692178, -60.763364938924234, 0.020069011195964274, -0.02578971698596847],
+                [128.21798686610438, -107.801187139458, 0.029166673989060615, -0.03037521751819921]]
+
+
+@pytest.mark.parametrize("kernel", ["compiled", "python"])
+@pytest.mark.parametrize("start", CRAWL_STARTS)
+def test_a_small_decrease_after_halvings_is_not_convergence(kernel, start):
+    problem = ctma.load_scenario("fig8").realize(frequency=1.0, amplitude=1e-3, seed=1).modes["inequality"]
+    reference = ctma.solve(problem, "ipopt", x0=start)
+    res = ctma.solve(problem, "gauss-newton", x0=start, kernel=kernel, **PAPER)
+    assert reference.success and res.success, (reference.message, res.message)
+    assert res.cost <= reference.cost * (1.0 + 1e-8), (res.cost, reference.cost)

@@ -128,7 +128,7 @@ EFFECT = {
                      "lambda_cap": 10.0, "max_halvings": 0, "slack": "paper", "curvature": False,
                      "second_order_correction": False, "kernel": "python"},
     "ipopt": {"tol": 1e-3, "hessian": "exact", "phase_one": False},
-    "sqp-box": {"tol": 1e-3, "feas_rtol": 1e-16, "initial_trust_radius": 1e-3, "qp_options": {"primal_tol": 1e-3},
+    "sqp-box": {"tol": 1e-3, "feas_rtol": 1e-16, "initial_trust_radius": 1e-3, "qp_options": {"iter_limit": 3},
                 "qp_solver": "quadprog"},
     "sqp-soc": {"tol": 1e-3, "feas_rtol": 1e-16, "initial_trust_radius": 1e-3,
                 "qp_options": {"tol_gap_abs": 1e-3, "tol_gap_rel": 1e-3}, "via": "cvxpy"},

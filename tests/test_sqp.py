@@ -368,3 +368,25 @@ def test_reported_cost_is_the_problems_cost_at_x(solver):
         for options in ({}, {"max_iterations": 2}):
             res = ctma.solve(problem, solver, **options)
             assert res.cost == problem.cost(res.x)
+
+
+@pytest.mark.parametrize("solver, module, name", [("sqp-box", "daqp", "solve"),
+                                                   ("sqp-soc", "clarabel", "DefaultSolver")])
+def test_a_programming_error_in_the_qp_step_raises(monkeypatch, solver, module, name):
+    """A TypeError inside the step's QP call (DAQP without an argument, say) is a bug: it raises,
+    instead of becoming a "failed step" that a success hides. A numerical refusal (ValueError)
+    is a failed step, recorded, and the solve goes on to a Result."""
+    library = pytest.importorskip(module)
+    problem = ctma.load_scenario("fig6").realize(frequency=2.0).modes["equality"]
+
+    def raising(error):
+        def call(*args, **kwargs):
+            raise error
+        return call
+
+    monkeypatch.setattr(library, name, raising(TypeError("unexpected keyword argument 'primal_start'")))
+    with pytest.raises(TypeError, match="primal_start"):
+        ctma.solve(problem, solver)
+    monkeypatch.setattr(library, name, raising(ValueError("matrix is not positive definite")))
+    result = ctma.solve(problem, solver)
+    assert "not positive definite" in result.extras["last_qp_failure"]

@@ -423,7 +423,10 @@ def test_least_violation_of_inconsistent_rows():
     for stepper in (qp_steps.BoxQpStep(), cone_step.ConeStep("native")):
         assert not stepper.solve(sub).solved
         least = stepper.least_violation(sub)
-        assert least == pytest.approx(5e-4, rel=1e-7)
+        # HiGHS (linprog) and Clarabel stop at their tolerances, ~1e-7 on rows of unit norm in
+        # which t has the coefficient s / n = 1e3: t to ~1e-10 absolute, a few 1e-7 relative
+        # (8e-7 seen with SciPy 1.16.0's HiGHS).
+        assert least == pytest.approx(5e-4, rel=2e-6)
         relaxed = stepper.solve(sqp_model.relax_step(sub, least))
         assert relaxed.solved and sqp_model.relax_step(sub, least).admits(relaxed.w, rtol=1e-9)
 
