@@ -198,9 +198,9 @@ def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = 
         try:
             cases.append(scenario.realize(point.frequency, point.amplitude, seed=realization_seed(seed, point.run),
                                           delay_std_s=noise_level(scenario, point), turn_deg=turn(scenario, point)))
+        except PROGRAMMING_ERRORS:
+            raise
         except NUMERICAL_FAILURES as exc:  # every task of this point records why, and the sweep goes on
-            if isinstance(exc, PROGRAMMING_ERRORS):
-                raise
             cases.append(None)
             failures[k] = f"realization failed: {type(exc).__name__}: {exc}"
     solved = {}

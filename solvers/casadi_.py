@@ -155,8 +155,8 @@ from constrained_tma.result import Status
 
 from . import bound_forms as forms
 from .base import Outcome, Solver
-from .casadi_nlp import (_instance, _rows, build_count, clear_cache, column_scale, parameters,  # noqa: F401
-                         row_limits, structure)
+from .casadi_nlp import (_instance, _rows, build_count, clear_cache, column_scale, compile_requested,  # noqa: F401
+                         parameters, row_limits, structure)
 
 HESSIANS = ("exact", "gauss-newton")
 # A Gauss-Newton solve whose window-scaled state ends beyond this many times the start's ran off
@@ -243,6 +243,10 @@ class Ipopt(Solver):
                     "without a symbolic form; ipopt needs the built-in functionals (speed, course, "
                     "range_at, bearing_at, offset_at). Use a solver that takes value/gradient callables, "
                     "e.g. 'scipy-slsqp' or 'gauss-newton'.")
+
+    def kernel(self, options) -> str:
+        """The kernel asked for (``run`` records the one that ran: ``casadi-sx`` if compiling failed)."""
+        return "casadi-c" if compile_requested() else "casadi-sx"
 
     def run(self, problem, x0, options) -> Outcome:
         outcome = _phases(problem, x0, options)

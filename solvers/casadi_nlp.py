@@ -239,11 +239,16 @@ def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_i
     name = "_".join(["ctma_ipopt", str(samples), *(s.replace("-", "") for s in shape), *(["floor"] if floor else []),
                      *(["one"] if phase_one else [])])
     solver = ca.nlpsol(name, "ipopt", nlp, options)
-    if os.environ.get("CTMA_IPOPT_COMPILE", "") not in ("", "0"):
+    if compile_requested():
         compiled = _compiled(solver, nlp, options)
         if compiled is not None:
             return compiled, "casadi-c"
     return solver, "casadi-sx"
+
+
+def compile_requested() -> bool:
+    """True when ``CTMA_IPOPT_COMPILE`` asks for the compiled library (module docstring)."""
+    return os.environ.get("CTMA_IPOPT_COMPILE", "") not in ("", "0")
 
 
 def _compiled(solver: ca.Function, nlp: dict, options: dict) -> ca.Function | None:

@@ -175,6 +175,10 @@ class _Sqp(Solver):
     def stepper(self, options):
         raise NotImplementedError
 
+    def kernel(self, options) -> str:
+        """The step solver's kernel (``run`` records it too; this serves a run that raised)."""
+        return self.stepper(options).kernel
+
     def check(self, problem, options) -> None:
         limit = options["max_iterations"]
         if isinstance(limit, bool) or not isinstance(limit, (int, np.integer)) or limit < 1:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import constrained_tma as ctma
-from catalogue import straight_scenario
+from catalogue import solver_param, straight_scenario
 from constrained_tma import solvers
 
 
@@ -90,6 +90,19 @@ def test_a_numerical_failure_becomes_a_failed_result(problem, monkeypatch, error
     res = ctma.solve(problem, "gauss-newton")
     assert res.status is status and f"{type(error).__name__}: boom" in res.message
     assert res.extras["kernel"] == "compiled"   # the implementation that was running
+
+
+@pytest.mark.parametrize("solver", [solver_param(name) for name in solvers.names()])
+def test_a_failed_run_records_the_kernel_a_run_records(problem, monkeypatch, solver):
+    """The kernel of a run that raised (``Solver.kernel``) is the one a normal run records."""
+    impl = solvers.get_solver(solver)
+    ran = ctma.solve(problem, solver).extras["kernel"]
+
+    def explode(*args, **kwargs):
+        raise ValueError("boom")
+
+    monkeypatch.setattr(type(impl), "run", explode)
+    assert ctma.solve(problem, solver).extras["kernel"] == ran
 
 
 @pytest.mark.parametrize("error", [TypeError("boom"), AttributeError("boom"), NameError("boom"), KeyError("boom"),
