@@ -5,7 +5,7 @@ grids and a figure-8 Monte Carlo subset (speed bounds), and on mixed general bou
 
 Settings (options of the ``gauss-newton`` solver, see ``solvers/gauss_newton.py``):
 
-- ``paper``: ``slack="paper", curvature=False, second_order_correction=False``, eqs. 4.9-4.15;
+- ``paper``: ``slack="paper", curvature=False, second_order_correction=False, feasibility_step=False``, eqs. 4.9-4.15;
 - ``paper+correction``: the paper's slack with the second-order correction (the default until
   the general-bounds issue);
 - ``single-root``: the single-root slack, no curvature rows;
@@ -26,7 +26,7 @@ import numpy as np
 import constrained_tma as ctma
 
 SETTINGS = {
-    "paper": {"slack": "paper", "curvature": False, "second_order_correction": False},
+    "paper": {"slack": "paper", "curvature": False, "second_order_correction": False, "feasibility_step": False},
     "paper+correction": {"slack": "paper", "curvature": False},
     "single-root": {"curvature": False},
     "default": {},

@@ -14,17 +14,18 @@ What is stacked
     ``gauss-newton`` with its default ``kernel="compiled"``: the problems are grouped by shape
     (:func:`solvers.gauss_newton_batch.stack_key`: the number of samples and the kinds of the
     built-in functionals, constraint by constraint), each group is cut into stacks of at most
-    :data:`MAX_STACK` problems, and each stack is handed to the compiled loop in one call
-    (:mod:`solvers.gauss_newton_compiled`), which solves its problems one after the other with
-    the machine code ``solve`` runs for one: what a problem is stacked with does not change
-    its Result. The output keeps the input order.
+    :data:`MAX_STACK` problems, and each stack is handed to the loop in one call
+    (:mod:`solvers.gauss_newton_loop`), which solves its problems one after the other with the
+    machine code ``solve`` runs for one: what a problem is stacked with does not change its
+    Result. The output keeps the input order.
 
 What is solved one at a time (``ctma.solve``)
     Every problem of another solver, or of ``kernel="python"``; a Problem with a user-written
-    functional (the Python loop solves it). Should the compiled loop raise on a stack, its
-    problems are solved by the Python loop one at a time, with a
-    :class:`~constrained_tma.failures.CompiledPathWarning` (the test suite makes it an error);
-    their Results say ``extras["kernel"] == "python"``.
+    functional (so that an exception of its callables fails its own Result alone). Should the
+    loop raise a numerical failure (``failures.NUMERICAL_FAILURES``) on a stack, its problems
+    are solved one at a time through ``solve``, by the same loop, so that the front door turns
+    the failure into the failed Result of the problem that raised it; a programming error
+    raises.
 
 ``solve_time``
     For a stacked problem: the wall time of its stack's call (packing the arrays, the compiled
@@ -36,12 +37,11 @@ What is solved one at a time (``ctma.solve``)
 from __future__ import annotations
 
 import time
-import warnings
 
 import numpy as np
 
 from .dispatch import _resolve_options, _result, solve
-from .failures import CompiledPathWarning
+from .failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS
 from .problem import Problem
 from .result import Result
 from .solvers import get_solver
@@ -99,12 +99,11 @@ def _solve_stack(problems, stack, x0, merged, options, results) -> None:
     tic = time.perf_counter()
     try:
         outcomes = gauss_newton_batch.run(batch, starts, merged)
-    except Exception as exc:  # noqa: BLE001 -- any fault of the compiled loop, named in the warning
-        warnings.warn(f"solve_batch: the compiled Gauss-Newton failed ({type(exc).__name__}: {exc}); "
-                      f"solving its {len(batch)} problems with the Python loop", CompiledPathWarning,
-                      stacklevel=3)
+    except PROGRAMMING_ERRORS:
+        raise
+    except NUMERICAL_FAILURES:      # the problem that raised fails alone (module docstring)
         for k, problem in zip(stack, batch):
-            results[k] = solve(problem, "gauss-newton", **{**options, "kernel": "python"})
+            results[k] = solve(problem, "gauss-newton", **options)
         return
     elapsed = (time.perf_counter() - tic) / len(batch)
     for k, problem, outcome in zip(stack, batch, outcomes):

@@ -9,6 +9,7 @@ import numpy as np
 
 from .failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS, is_arithmetic
 from .problem import STATE_SIZE, Problem
+from .rank import rank_test
 from .result import Result, Status
 from .solvers import available_solvers, get_solver
 from .tolerances import DIVERGED_RANGE_FACTOR, FEASIBILITY_RTOL
@@ -59,44 +60,69 @@ def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
         elapsed = time.perf_counter() - tic
         status = Status.NUMERICAL_ERROR if is_arithmetic(exc) else Status.SOLVER_ERROR
         return _result(problem, solver, np.array(start, dtype=float), status, 0, 0, elapsed,
-                       {"detail": f"{type(exc).__name__}: {exc}", "kernel": impl.kernel(merged)})
+                       {"detail": f"{type(exc).__name__}: {exc}", "kernel": impl.kernel(merged)}, examine=False)
     elapsed = time.perf_counter() - tic
     extras = outcome.extras if "kernel" in outcome.extras else {**outcome.extras, "kernel": impl.kernel(merged)}
     return _result(problem, solver, outcome.x, outcome.status, outcome.iterations, outcome.evaluations,
                    elapsed, extras, cost=outcome.cost)
 
 
-def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras, cost=None) -> Result:
+def _result(problem, solver, x, status, iterations, evaluations, elapsed, extras, cost=None,
+            examine=True) -> Result:
     """The Result, with cost and violation recomputed from the Problem, and one set of rules for
-    every solver: a success must meet ``problem.max_violation(x) <= FEASIBILITY_RTOL``
-    (violations over each constraint's scale; else INFEASIBLE) and have finite x and cost
-    (else NUMERICAL_ERROR); an estimate that ran away (:func:`diverged`) is DIVERGED whatever
-    the solver reported. ``extras["violations"]`` gives each constraint's own, in its unit.
-    ``cost``: ``problem.cost(x)`` when the solver has computed it from the Problem already
-    (``Outcome.cost``: gauss-newton, from the residuals at its last iterate, computed with
-    ``Problem.residuals``' arithmetic: bit for bit the same number); only used where x is finite."""
+    every solver, in this order:
+
+    1. rank: where x is finite and the data and the constraints active at x do not determine
+       the state (:func:`constrained_tma.rank.rank_test`), the status is RANK_DEFICIENT, whatever
+       the solver said but SOLVER_ERROR (a library's refusal keeps its own word); a solver's
+       NUMERICAL_ERROR at such a point (a singular step) is its symptom, and is replaced too.
+       First, since it explains the others: a runaway along an undetermined direction, a
+       bound the step could not hold. Not applied with ``examine=False`` (a solver that raised:
+       x is its start, not where it failed);
+    2. a success must have finite x and cost (else NUMERICAL_ERROR) and meet
+       ``problem.max_violation(x) <= FEASIBILITY_RTOL`` (violations over each constraint's
+       scale; else INFEASIBLE);
+    3. an estimate that ran away (:func:`diverged`) is DIVERGED whatever the solver reported
+       (but NUMERICAL_ERROR, SOLVER_ERROR and RANK_DEFICIENT).
+
+    ``extras["violations"]`` gives each constraint's own, in its unit; ``extras["detail"]`` of a
+    RANK_DEFICIENT Result the smallest scaled ``|R_jj|`` and the threshold (then the solver's
+    own detail). ``cost``: ``problem.cost(x)`` when the solver has computed it from the Problem
+    already (``Outcome.cost``: gauss-newton, from the residuals at its last iterate, computed
+    with ``Problem.residuals``' arithmetic: bit for bit the same number); only used where x is
+    finite."""
     x = np.array(x, dtype=float)
     extras = dict(extras)
-    if all(map(math.isfinite, x.tolist())):
-        violations = problem.violations(x) if problem.constraints else None
+    finite = all(map(math.isfinite, x.tolist()))
+    values = None
+    if finite:
+        values = problem.constraint_values(x) if problem.constraints else None
+        violations = problem.violations(x, values) if problem.constraints else None
         cost = problem.cost(x) if cost is None else float(cost)
         violation = problem.max_violation(x, violations)
         if problem.constraints:
             extras["violations"] = dict(zip((c.label for c in problem.constraints), violations.tolist()))
     else:
         cost, violation = float("nan"), float("nan")
-        if status.success:
-            status = Status.NUMERICAL_ERROR
-    if not np.isfinite(cost) and status.success:
+    rank = rank_test(problem, x, values=values) if finite and examine and status is not Status.SOLVER_ERROR else None
+    if rank is not None and rank.deficient:
+        detail = extras.get("detail")
+        extras["detail"] = rank.describe() + (f"; {solver}: {detail}" if detail else "")
+        status = Status.RANK_DEFICIENT
+    if status.success and not (finite and np.isfinite(cost)):
         status = Status.NUMERICAL_ERROR
     if status.success and not violation <= FEASIBILITY_RTOL:
         status = Status.INFEASIBLE
-    if status not in (Status.NUMERICAL_ERROR, Status.SOLVER_ERROR) and diverged(problem, x):
+    if status not in _FAILED_BEFORE_DIVERGED and diverged(problem, x):
         extras.setdefault("detail", f"range {_range(problem, x):.3g} L from the middle sensor")
         status = Status.DIVERGED
     x.setflags(write=False)
     return Result(x=x, status=status, iterations=int(iterations), evaluations=int(evaluations),
                   cost=cost, max_violation=violation, solve_time=elapsed, solver=solver, extras=extras)
+
+
+# Statuses the runaway rule leaves alone: they say more than DIVERGED would.
+_FAILED_BEFORE_DIVERGED = (Status.NUMERICAL_ERROR, Status.SOLVER_ERROR, Status.RANK_DEFICIENT)
 
 
 def _range(problem: Problem, x) -> float:

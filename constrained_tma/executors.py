@@ -14,10 +14,8 @@ import os
 import signal
 import threading
 import time
-import warnings
 from collections.abc import Callable, Iterable, Iterator
 
-from .failures import CompiledPathWarning
 
 __all__ = ["DaskExecutor", "Executor", "ExecutorError", "ProcessExecutor", "SerialExecutor", "make_executor"]
 
@@ -97,17 +95,12 @@ def _init_worker(parent: int) -> None:
 
 
 def _compile_here_first() -> None:
-    """The compiled Gauss-Newton loop, compiled (or loaded from numba's cache) before workers are
-    spawned, so that they load it instead of each compiling it on a machine's first run. Should
-    that fail, the workers meet the same failure and say so (a CompiledPathWarning each, the
-    Python loop recorded in every Result): warned here once too, not hidden."""
-    from .solvers import gauss_newton_batch
+    """The Gauss-Newton loop, compiled (or loaded from numba's cache) before workers are
+    spawned, so that they load it instead of each compiling it on a machine's first run. A
+    failure to compile is a fault of the package, and raises here (there is no other loop)."""
+    from .solvers import gauss_newton
 
-    try:
-        gauss_newton_batch.warm_up()
-    except Exception as exc:  # noqa: BLE001 -- any fault of the compiled loop, named in the warning
-        warnings.warn(f"the compiled Gauss-Newton loop failed to compile ({type(exc).__name__}: {exc}); "
-                      "the workers will run the Python loop", CompiledPathWarning, stacklevel=2)
+    gauss_newton.warm_up()
 
 
 class ProcessExecutor(Executor):

@@ -9,14 +9,25 @@ the leftover folder turned ``constrained_tma`` into a namespace package that bro
 (the ipopt solver's compiled libraries live in the same root). The folder is put into
 ``NUMBA_CACHE_DIR`` before numba is imported, so that spawned worker processes inherit it,
 and into ``numba.config.CACHE_DIR`` should numba have been imported already.
+
+numba checks a cached function against its own source file only, while the machine code of a
+caller holds its callees' compiled in: after an edit of ``gauss_newton_kernels.py`` the cached
+loop of ``gauss_newton_loop.py`` ran the old functionals. So the folder is one per version of
+the compiled sources: ``.../numba/<digest>``, the digest of numba's version and of every module
+of the package (:func:`source_digest`). An explicit ``NUMBA_CACHE_DIR`` is used as it is.
 """
 
 from __future__ import annotations
 
+import hashlib
+import importlib.metadata
 import os
 from pathlib import Path
 
-__all__ = ["JIT", "cache_root", "njit"]
+__all__ = ["JIT", "cache_root", "njit", "source_digest"]
+
+_PACKAGE = Path(__file__).parent
+_SOURCES = (_PACKAGE, _PACKAGE / "solvers", _PACKAGE.parent / "solvers")  # installed, or the checkout's
 
 
 def cache_root() -> Path:
@@ -27,7 +38,16 @@ def cache_root() -> Path:
     return Path(base) / "constrained-tma"
 
 
-os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_root() / "numba"))
+def source_digest() -> str:
+    """16 hex digits of numba's version and the package's modules (module docstring)."""
+    digest = hashlib.sha256(importlib.metadata.version("numba").encode())
+    for folder in _SOURCES:
+        for path in sorted(folder.glob("*.py")) if folder.is_dir() else ():
+            digest.update(path.name.encode() + path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_root() / "numba" / source_digest()))
 
 import numba  # noqa: E402 -- after NUMBA_CACHE_DIR is set, which numba reads at import
 from numba import njit  # noqa: E402

@@ -173,8 +173,12 @@ class Problem:
         """``q_i(x)`` of every constraint, in its unit (angles on their arc's branch)."""
         return np.array([b.value(x) for b in self._bounds], dtype=float)
 
-    def violations(self, x) -> np.ndarray:
-        """``max(0, lo_i - q_i, q_i - hi_i)`` of every constraint, in its own unit."""
+    def violations(self, x, values=None) -> np.ndarray:
+        """``max(0, lo_i - q_i, q_i - hi_i)`` of every constraint, in its own unit. ``values``:
+        :meth:`constraint_values` at x, if known."""
+        if values is not None:
+            return np.array([b.violation_of(q) for b, q in zip(self._bounds, np.asarray(values, dtype=float).tolist())],
+                            dtype=float)
         return np.array([b.violation(x) for b in self._bounds], dtype=float)
 
     def max_violation(self, x, violations=None) -> float:

@@ -16,6 +16,7 @@ class Status(enum.Enum):
     INFEASIBLE = "Constraint not realized: the estimate violates a bound beyond tolerance."
     STALLED = "Stalled: no decrease of the cost along the search direction before convergence."
     DIVERGED = "Diverged: the estimate ran away, its range beyond 1000 times the initial fix's."
+    RANK_DEFICIENT = "Rank-deficient: the data and the active constraints do not determine the state."
     NUMERICAL_ERROR = "Numerical failure: non-finite residuals, Jacobian or step."
     SOLVER_ERROR = "The solver reported an error."
 

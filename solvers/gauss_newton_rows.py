@@ -1,6 +1,6 @@
-"""The rows the Gauss-Newton iteration adds beyond the paper's (:mod:`.gauss_newton`): curvature
-rows of the constraints and Fletcher's second-order correction of trial points, one state at a
-time (their compiled counterparts: :mod:`.gauss_newton_compiled`).
+"""The rows and moves the Gauss-Newton loop (:mod:`.gauss_newton_loop`) adds beyond the paper's:
+curvature rows of the constraints, Fletcher's second-order correction of trial points, and the
+final feasibility step (numba kernels; the dense algebra is LAPACK's, :mod:`.lapack`).
 
 Curvature of the constraints (``curvature``, default on; not in the paper)
     The slack row linearizes q and drops its curvature. Near an active bound the term the
@@ -10,23 +10,39 @@ Curvature of the constraints (``curvature``, default on; not in the paper)
     hard against the speed circle, that term is large, and without it step halving crawls
     along the circle (36 of 61 points ran out of iterations). The multipliers are estimated
     from the data gradient, ``mu = -lstsq(A, 2 J^T f)`` over the rows present (A = their
-    gradients; by Gram-Schmidt, which also gives the tangent basis below: a gradient in the span
-    of the earlier ones, to ``DEPENDENT_RTOL`` of its norm, gets mu = 0 and adds no direction),
-    each set to zero where its sign contradicts the violated side (mu >= 0 above
-    an upper bound, <= 0 below a lower one, free for an equality); the positive-semidefinite
-    part of ``(1/2) sum_i mu_i Hess q_i`` (its eigen-decomposition, positive eigenvalues
-    only) enters as extra least-squares rows ``sqrt(w) e^T`` with zero residual, so the step
-    is still one Householder QR. For speed it is the single row
+    gradients, by Householder QR taken one gradient at a time: a gradient whose part off the
+    span of the earlier ones, ``|R_jj|``, is below ``DEPENDENT_RTOL`` of its norm gets mu = 0
+    and adds no direction; Q of the rest is the basis of the tangent projector below), each
+    set to zero where its sign contradicts the violated side (mu >= 0 above an upper bound,
+    <= 0 below a lower one, free for an equality); the positive-semidefinite part of
+    ``(1/2) sum_i mu_i Hess q_i`` in the tangent space (its eigen-decomposition, positive
+    eigenvalues only) enters as extra least-squares rows ``sqrt(w) e^T`` with zero residual,
+    so the step is still one Householder QR. For speed it is the single row
     ``sqrt(mu / 2S) [0, 0, t_x, t_y]``, t the unit tangent of the velocity.
 
 Second-order correction (``second_order_correction``, default on; not in the paper)
     A step along a linearized bound leaves the curved constraint surface: across the tangent
     of the speed circle the speed rises by ``|dv_t|^2 / 2S``. While slack rows are present,
     each trial point of the halving is moved back onto the rows' linearized values,
-    ``q_i(trial) -> q_i(x) + grad q_i . (trial - x)``, by the least-norm Newton correction
-    ``d = A (A^T A)^-1 (q_lin - q(trial))`` with A the gradients at the trial point
-    (Fletcher's second-order correction). For a norm functional (speed, range) one such step
-    is exact: for speed it rescales the velocity, keeping the course.
+    ``q_i(trial) -> q_i(x) + grad q_i . (trial - x)``, by the least-norm Newton move
+    ``d = A^T (A A^T)^-1 (target - q(trial))`` with A the gradients at the trial point
+    (Fletcher's second-order correction; :func:`newton_onto`). For a norm functional whose
+    ``M M^T`` is a multiple of the identity (speed, range at a time) one such move is exact:
+    for speed it rescales the velocity, keeping the course.
+
+Feasibility step (``feasibility_step``, default on; not in the paper)
+    The penalty holds a bound only to ``feas_rtol`` (and lambda's growth is what it costs): on
+    figure 7a with the speed equality the estimate sat 3.6e-8 of the scale off the circle, its
+    cost 27773.77585 below the constrained optimum's 27773.78552. Projecting that point onto
+    the bound is not enough where the data's curvature is large against lambda (the general
+    bound catalogue's range and user-functional bounds: a projected point 0.1 off
+    stationarity). So a successful solve ends with one Gauss-Newton step of the constrained
+    problem itself on the bounds it still violates (:func:`constrained_step`: the least-squares
+    step subject to the linearized bounds, ``A d = target - q(x)``, by the null-space method),
+    then up to ``FEASIBILITY_MOVES`` Newton moves onto the bounds (:func:`newton_onto`; they
+    remove the bounds' curvature error, of the order of the step squared) until every violation
+    is within ``FEASIBLE_STEP_RTOL`` of its scale. The step is kept only if it reduces the
+    largest violation (over every constraint, in units of its scale).
 """
 
 from __future__ import annotations
@@ -35,85 +51,246 @@ import math
 
 import numpy as np
 
-from .gauss_newton_linalg import eigh, solve
+from constrained_tma.jit import JIT, njit
 
-__all__ = ["DEPENDENT_RTOL", "basis_and_multipliers", "curvature_rows", "second_order_correction"]
+from .gauss_newton_kernels import column_products, dot4, finite_vector, q_gradient, q_hessian, q_value
+from .lapack import geqrf, gesv, orgqr, syevd, trtrs
+
+__all__ = ["DEPENDENT_RTOL", "FEASIBILITY_MOVES", "basis_and_multipliers", "constrained_step", "correct",
+           "curvature_rows", "feasibility_step", "max_violation", "newton_onto", "violation"]
 
 # A constraint gradient whose part off the span of the earlier ones is below this fraction of its
 # norm is dependent on them (two bounds on one functional, parallel gradients): it adds no
-# direction to the tangent basis and gets no multiplier. The compiled loop uses the same rule.
+# direction to the tangent basis and gets no multiplier.
 DEPENDENT_RTOL = 1e-10
-
-_IDENTITY = np.eye(4)
-_IDENTITY.setflags(write=False)
+FEASIBILITY_MOVES = 3   # Newton moves of the feasibility step (one is exact for norm bounds)
 
 
-def curvature_rows(bounds, x, f, jac, index, grads, values) -> np.ndarray | None:
-    """Rows ``C`` with ``C^T C`` the PSD part of ``(1/2) sum_i mu_i Hess q_i`` (module docstring)
-    at x, for the rows present (``index``: their constraints, ``grads`` their gradients,
-    ``values`` every q_i at x); None when that part is zero."""
-    basis, mu = basis_and_multipliers(grads, 2.0 * (jac.T @ f))
-    mu = -mu
-    total = np.zeros((4, 4))    # sum_i (mu_i / 2) Hess q_i over the rows that pull
-    for i, mu_i in zip(index, mu.tolist()):
-        bound, q = bounds[i], values[i]
-        if not bound.is_equality and (mu_i > 0.0) != (q > bound.upper):
-            continue  # the data do not pull against the violated side
-        hessian = getattr(bound.q, "hessian", None)
-        h = None if hessian is None else np.asarray(hessian(x), dtype=float)
-        if h is None or not math.isfinite(h.sum()) and not np.isfinite(h).all():
+@njit(**JIT)
+def violation(q, lower, upper):  # pragma: no cover - compiled
+    """``Bound.violation_of``: NaN where q is not finite."""
+    if not math.isfinite(q):
+        return math.nan
+    return max(0.0, lower - q, q - upper)
+
+
+@njit(**JIT)
+def max_violation(p, cons, values):  # pragma: no cover - compiled
+    """The largest violation over the constraint's scale (inf where a q is not finite)."""
+    lower, upper, scale = cons[6], cons[7], cons[8]
+    worst = 0.0
+    for i in range(values.shape[0]):
+        v = violation(values[i], lower[p, i], upper[p, i]) / scale[p, i]
+        worst = max(worst, v) if math.isfinite(v) else math.inf
+    return worst
+
+
+@njit(**JIT)
+def basis_and_multipliers(grads, count, rhs, basis, mu):  # pragma: no cover - compiled
+    """An orthonormal basis of the span of grads[:count] (4-vectors) into basis[:rank] (returns
+    rank) and the least-squares ``mu`` of ``sum_j mu_j grads[j] = rhs``, a gradient dependent on
+    the ones before it (``DEPENDENT_RTOL``) getting mu_j = 0 (module docstring)."""
+    kept_grads, work, tau = np.empty((4, 4)).T, np.empty((4, 4)).T, np.empty(4)  # Fortran order
+    kept = np.zeros(4, dtype=np.int64)
+    rank = 0
+    for j in range(count):
+        if rank == 4:
+            break
+        g = grads[j]
+        size = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2] + g[3] * g[3])
+        kept_grads[:, rank] = g
+        work[:, :rank + 1] = kept_grads[:, :rank + 1]
+        geqrf(work, 4, rank + 1, tau)
+        if abs(work[rank, rank]) > DEPENDENT_RTOL * size:
+            kept[rank] = j
+            rank += 1
+    mu[:count] = 0.0
+    if rank == 0:
+        return 0
+    work[:, :rank] = kept_grads[:, :rank]
+    geqrf(work, 4, rank, tau)
+    upper = np.empty((4, 4)).T
+    upper[:, :] = work          # R, before orgqr overwrites it with Q
+    orgqr(work, 4, rank, rank, tau)
+    projected = np.empty(rank)
+    for q in range(rank):
+        basis[q] = work[:, q]
+        projected[q] = basis[q, 0] * rhs[0] + basis[q, 1] * rhs[1] + basis[q, 2] * rhs[2] + basis[q, 3] * rhs[3]
+    trtrs(upper, rank, projected)       # R mu_kept = Q^T rhs
+    for q in range(rank):
+        mu[kept[q]] = projected[q]
+    return rank
+
+
+@njit(**JIT)
+def _product4(a, b):  # pragma: no cover - compiled
+    """``a @ b`` of two 4 x 4 matrices."""
+    out = np.zeros((4, 4))
+    for i in range(4):
+        for j in range(4):
+            for c in range(4):
+                out[i, j] += a[i, c] * b[c, j]
+    return out
+
+
+@njit(**JIT)
+def curvature_rows(p, cons, x, fj, rows_data, index, count, grads, values, out):  # pragma: no cover - compiled
+    """Rows ``C`` (into out[:rows]) with ``C^T C`` the PSD part of ``(1/2) sum_i mu_i Hess q_i``
+    in the tangent space of the rows present (``index[:count]``, gradients ``grads``; ``values``:
+    every q_i at x); returns rows (0: that part is zero)."""
+    upper, equal = cons[7], cons[9]
+    rhs, mu, basis = np.empty(4), np.empty(count), np.empty((4, 4))
+    for j in range(4):
+        rhs[j] = 2.0 * column_products(fj, rows_data, j)   # 2 J^T f
+    rank = basis_and_multipliers(grads, count, rhs, basis, mu)     # lstsq(A, 2 J^T f); mu is its negative
+    total, h = np.zeros((4, 4)), np.empty((4, 4))
+    pulls = False
+    for j in range(count):
+        i, mu_j = index[j], -mu[j]
+        if not equal[p, i] and (mu_j > 0.0) != (values[i] > upper[p, i]):
+            continue    # the data do not pull against the violated side
+        if not q_hessian(cons, p, i, x, h):
             continue
-        total += 0.5 * mu_i * h
-    if not total.any():
-        return None
+        total += 0.5 * mu_j * h
+        pulls = pulls or total.any()
+    if not pulls:
+        return 0
     # Only the part in the tangent space of the rows present matters (their own rows fix the
-    # step across them); for an angle the tangent part is zero, since its level sets are
-    # rays, while its full Hessian is indefinite.
-    tangent = _IDENTITY - basis.T @ basis
-    reduced = tangent @ total @ tangent
-    weights, vectors = eigh(0.5 * (reduced + reduced.T))
-    listed = weights.tolist()   # eigh's ascending order: the largest is the last
-    keep = weights > 1e-12 * max(max(map(abs, listed)), 1e-300)
-    if listed[-1] <= 0.0 or not keep[-1]:
-        return None
-    return np.sqrt(weights[keep])[:, None] * vectors[:, keep].T
-
-def basis_and_multipliers(grads, rhs) -> tuple[np.ndarray, np.ndarray]:
-    """Gram-Schmidt (twice) on the gradients (rows of grads, k x 4): an orthonormal basis of their
-    span (rows, rank x 4) and the least-squares ``mu`` of ``sum_j mu_j grads_j = rhs`` over the
-    independent gradients, a dependent one (``DEPENDENT_RTOL``) getting mu_j = 0."""
-    basis, kept, r = [], [], np.zeros((4, 4))
-    for j, g in enumerate(np.asarray(grads, dtype=float)):
-        v, coef = g.copy(), np.zeros(4)
-        for _ in range(2):
-            for q, e in enumerate(basis):
-                c = float(e @ v)
-                coef[q] += c
-                v = v - c * e
-        rest = math.sqrt(float(v @ v))
-        if len(basis) == 4 or not rest > DEPENDENT_RTOL * math.sqrt(float(g @ g)):
-            continue
-        r[:len(basis), len(basis)] = coef[:len(basis)]
-        r[len(basis), len(basis)] = rest
-        basis.append(v / rest)
-        kept.append(j)
-    mu = np.zeros(len(grads))
-    rank = len(basis)
-    for q in range(rank - 1, -1, -1):       # R mu_kept = Q^T rhs
-        total = float(basis[q] @ rhs) - sum(r[q, s] * mu[kept[s]] for s in range(q + 1, rank))
-        mu[kept[q]] = total / r[q, q]
-    return np.array(basis).reshape(rank, 4), mu
+    # step across them); for an angle the tangent part is zero, since its level sets are rays.
+    tangent = np.eye(4)
+    for q in range(rank):
+        for a in range(4):
+            for b in range(4):
+                tangent[a, b] -= basis[q, a] * basis[q, b]
+    reduced = _product4(tangent, _product4(total, tangent))
+    sym = np.empty((4, 4)).T            # Fortran order: the eigenvectors come back in its columns
+    sym[:, :] = 0.5 * (reduced + reduced.T)
+    weights = np.empty(4)
+    if syevd(sym, 4, weights) != 0:
+        return 0
+    floor = 1e-12 * max(max(abs(weights[0]), abs(weights[3])), 1e-300)
+    if weights[3] <= 0.0 or not weights[3] > floor:
+        return 0
+    rows = 0
+    while rows < 4 and weights[3 - rows] > floor:    # ascending order: the kept ones are the last
+        rows += 1
+    for r in range(rows):
+        e = 4 - rows + r
+        root = math.sqrt(weights[e])
+        for j in range(4):
+            out[r, j] = root * sym[j, e]
+    return rows
 
 
-def second_order_correction(bounds, x, trial, index, grads, values) -> np.ndarray | None:
-    """The trial point moved onto the rows' linearized values (module docstring); None when it
-    cannot be (a non-finite value or gradient at the trial, a singular Gram matrix)."""
-    targets = np.array([values[i] for i in index]) + grads @ (trial - x)
-    now = np.array([bounds[i].value(trial) for i in index])
-    at_trial = np.array([bounds[i].q.gradient(trial) for i in index], dtype=float)
-    if not (np.isfinite(at_trial).all() and np.isfinite(now).all()):
-        return None
-    solution = solve(at_trial @ at_trial.T, targets - now)
-    if solution is None:    # a singular Gram matrix
-        return None
-    return trial + at_trial.T @ solution
+@njit(**JIT)
+def newton_onto(p, cons, point, index, count, targets):  # pragma: no cover - compiled
+    """Move point (in place) by ``A^T (A A^T)^-1 (targets - q(point))`` over the constraints
+    ``index[:count]``, A their gradients at point; False (point unchanged) when a value or a
+    gradient there is not finite or ``A A^T`` is singular."""
+    rhs, at, gram = np.empty(count), np.empty((count, 4)), np.empty((count, count)).T
+    for j in range(count):
+        i = index[j]
+        now = q_value(cons, p, i, point)
+        if not q_gradient(cons, p, i, point, at[j]) or not math.isfinite(now):
+            return False
+        rhs[j] = targets[j] - now
+    for a in range(count):
+        for b in range(count):
+            gram[a, b] = at[a, 0] * at[b, 0] + at[a, 1] * at[b, 1] + at[a, 2] * at[b, 2] + at[a, 3] * at[b, 3]
+    if gesv(gram, count, rhs) != 0 or not finite_vector(rhs, count):
+        return False    # singular, or overflowed
+    for c in range(4):
+        shift = 0.0
+        for j in range(count):
+            shift += at[j, c] * rhs[j]
+        point[c] += shift
+    return True
+
+
+@njit(**JIT)
+def correct(p, cons, x, trial, index, count, grads, values):  # pragma: no cover - compiled
+    """The second-order correction of trial (in place, module docstring); False when it cannot be."""
+    targets = np.empty(count)
+    for j in range(count):
+        target = values[index[j]]
+        for c in range(4):
+            target += grads[j, c] * (trial[c] - x[c])
+        targets[j] = target
+    return newton_onto(p, cons, trial, index, count, targets)
+
+
+@njit(**JIT)
+def constrained_step(p, cons, x, fj, rows_data, index, count, targets, step):  # pragma: no cover - compiled
+    """The Gauss-Newton step onto the linearized targets (into step): ``min |J d + f|`` subject to
+    ``A d = targets - q(x)`` (A: the gradients of ``index[:count]`` at x; ``fj``: [J | f] at x),
+    by the null-space method: ``A^T = Q R``, ``d = Q_1 R^-T r + Q_2 y`` with y the least-squares
+    solution of ``(J Q_2) y = -(f + J Q_1 R^-T r)``. False when A is not of full rank."""
+    at, tau, r = np.empty((count, 4)).T, np.empty(4), np.empty(count)     # A^T in Fortran order
+    for j in range(count):
+        i = index[j]
+        now = q_value(cons, p, i, x)
+        if not q_gradient(cons, p, i, x, at[:, j]) or not math.isfinite(now):
+            return False
+        r[j] = targets[j] - now
+    norms = np.sqrt((at * at).sum(axis=0))
+    if geqrf(at, 4, count, tau) != 0:
+        return False
+    for j in range(count):
+        if not abs(at[j, j]) > DEPENDENT_RTOL * norms[j]:
+            return False
+    if trtrs(at, count, r, True) != 0:     # z = R^-T r
+        return False
+    q = np.empty((4, 4)).T
+    q[:, :count] = at
+    orgqr(q, 4, 4, count, tau)
+    step[:] = 0.0                           # the least-norm move onto the linearized targets: Q_1 z
+    for j in range(count):
+        step += r[j] * q[:, j]
+    free = 4 - count
+    if free > 0:
+        system = np.empty((free + 1, rows_data)).T      # [J Q_2 | -(f + J d)], Fortran order
+        for row in range(rows_data):
+            for j in range(free):
+                system[row, j] = dot4(fj[row], q[:, count + j])
+            system[row, free] = -(fj[row, 4] + dot4(fj[row], step))
+        if geqrf(system, rows_data, free + 1, np.empty(free + 1)) != 0:
+            return False
+        y = system[:free, free].copy()
+        if trtrs(system, free, y) != 0:
+            return False
+        for j in range(free):
+            step += y[j] * q[:, count + j]
+    return finite_vector(step, 4)
+
+
+@njit(**JIT)
+def feasibility_step(p, cons, x, values, fj, rows_data, rtol):  # pragma: no cover - compiled
+    """The feasibility step (module docstring) of x, its q_i ``values`` and its [J | f] ``fj``, in
+    place (fj is left as it was); True when it was taken."""
+    lower, upper, scale = cons[6], cons[7], cons[8]
+    m = values.shape[0]
+    index, targets = np.empty(m, dtype=np.int64), np.empty(m)
+    count = 0
+    for i in range(m):
+        if violation(values[i], lower[p, i], upper[p, i]) > rtol * scale[p, i]:
+            index[count] = i
+            targets[count] = upper[p, i] if values[i] > upper[p, i] else lower[p, i]
+            count += 1
+    if count == 0 or count > 4:
+        return False
+    step = np.empty(4)
+    if not constrained_step(p, cons, x, fj, rows_data, index, count, targets, step):
+        return False
+    trial, trial_values = x + step, values.copy()
+    for _ in range(FEASIBILITY_MOVES):
+        for i in range(m):
+            trial_values[i] = q_value(cons, p, i, trial)
+        if max_violation(p, cons, trial_values) <= rtol or not newton_onto(p, cons, trial, index, count, targets):
+            break
+    for i in range(m):
+        trial_values[i] = q_value(cons, p, i, trial)
+    if not max_violation(p, cons, trial_values) < max_violation(p, cons, values):
+        return False
+    x[:] = trial
+    values[:] = trial_values
+    return True

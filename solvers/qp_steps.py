@@ -49,10 +49,8 @@ from .step_problem import (Cone, LinearRows, Step, StepProblem, failed, finite_s
 # wall time per QP through qpsolvers, 413 steps x 5 rounds, 2 shared cores): daqp 173 us,
 # quadprog 181, piqp 215, proxqp 219, clarabel 1569, highs 1624, osqp 1661, scs 2091. All
 # solved every step; daqp and quadprog (dense active-set methods) to 1e-9 of each other.
-# ``qp_solver=None`` takes the first one installed. DAQP is then called directly
-# (:mod:`.sqp_daqp`): the same data and solution as through qpsolvers, without its Problem,
-# checks and Solution (sqp-box: 0.92-0.95 of its time with the speed equality,
-# ``python benchmarks/overhead_study.py``).
+# ``qp_solver=None`` takes the first one installed. Every backend, DAQP included, is called
+# through ``qpsolvers.solve_problem`` (its public API: no backend is called directly).
 QP_PREFERENCE = ("daqp", "quadprog", "piqp", "proxqp", "clarabel", "highs", "osqp", "scs")
 
 # Stopping tolerances handed to each backend unless the caller's ``qp_options`` say otherwise.
@@ -132,7 +130,7 @@ class BoxQpStep:
                              f"{', '.join(qpsolvers.available_solvers)}")
         self.qp_solver = qp_solver
         self.name = qp_solver
-        self.kernel = "daqp-direct" if qp_solver == "daqp" else f"qpsolvers:{qp_solver}"
+        self.kernel = f"qpsolvers:{qp_solver}"
         # Tight tolerances first; should the backend fail there (near convergence, where the
         # subproblem is at its most degenerate), its own defaults.
         self.options = [{**QP_OPTIONS.get(qp_solver, {}), **(qp_options or {})},
@@ -147,11 +145,6 @@ class BoxQpStep:
         if sub.cones:
             raise ValueError("the box QP step takes no cones")
         rows = sub.rows_for_backends
-        if self.qp_solver == "daqp":  # called directly: qpsolvers' step, without its wrappers
-            from .sqp_daqp import daqp_data, solve_daqp
-
-            data = daqp_data(sub, rows)
-            return first_solved(lambda rung: solve_daqp(rows, data, self.options[rung]), len(self.options))
         qp = self.qp_problem(sub, rows)
         return first_solved(lambda rung: self.solve_qp(rows, qp, rung), len(self.options))
 

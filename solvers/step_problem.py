@@ -9,7 +9,7 @@ A subproblem (:class:`StepProblem`) is posed in the normalised step variables ``
 
 :class:`LinearRows` is the rows as a backend takes them (divided by their lengths), and
 :class:`Step` a solved or failed subproblem with its multipliers; :mod:`.qp_steps` (box QP
-through ``qpsolvers``), :mod:`.sqp_daqp` and :mod:`.cone_step` (Clarabel) solve them.
+through ``qpsolvers``, every backend) and :mod:`.cone_step` (Clarabel) solve them.
 """
 
 from __future__ import annotations

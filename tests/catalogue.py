@@ -7,6 +7,8 @@ the constrained optimum is not the truth.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -143,3 +145,28 @@ def solver_param(name: str, *values, known: str | None = None, raises=None, **kw
     if known:
         marks.append(pytest.mark.xfail(strict=True, reason=known, raises=raises))
     return pytest.param(name, *values, marks=marks, id="-".join(str(v) for v in (name, *values)), **kwargs)
+
+
+# -- rank-deficient by construction (tests/test_rank.py, benchmarks/rank_margin.py) ----------------
+def one_time(samples: int = 100, index: int = 10, seed: int = 1, at=None):
+    """fig8's realization with every sample at its sample ``index`` (or sample k at fig8's
+    sample ``at[k]``): the sensors and noise-free delays there, fresh noise of fig8's level
+    (``seed``). Returns (problem, truth). At one time the data see only r(0) + v t: the
+    Jacobian's velocity columns are t times its position columns (zero at t = 0)."""
+    case = ctma.load_scenario("fig8").realize(seed=0)
+    p = case.problem
+    at = np.full(samples, index) if at is None else np.asarray(at)
+    delays = p.delays[at] + np.random.default_rng(seed).normal(0.0, 5e-5, size=(at.size, 2))
+    problem = ctma.Problem(times=p.times[at], delays=delays, sensors=p.sensors[at], sigma=p.sigma,
+                           sound_speed=p.sound_speed, side=p.side)
+    return problem, case.truth
+
+
+def fixing(truth, course: bool = True) -> tuple:
+    """Equalities at the truth's speed and (``course``) its course: together they fix v."""
+    speed = float(np.hypot(truth[2], truth[3]))
+    out = [ctma.Constraint(ctma.speed(), speed, speed)]
+    if course:
+        heading = math.degrees(math.atan2(truth[2], truth[3])) % 360.0
+        out.append(ctma.Constraint(ctma.course(), heading, heading))
+    return tuple(out)

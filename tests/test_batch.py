@@ -21,13 +21,13 @@ import pytest
 import constrained_tma as ctma
 from catalogue import STRAIGHT, near, straight_problems, straight_scenario
 from constrained_tma import Constraint, UserFunctional, bearing_at, course, offset_at, range_at, speed
+from constrained_tma import jit
 from constrained_tma.batch import solve_batch
-from constrained_tma.failures import CompiledPathWarning
 from constrained_tma.harness import realization_seed
 
 X_RTOL = 1e-9
 # The paper's iteration (module docstring of solvers/gauss_newton.py) and the improved one.
-PAPER = dict(slack="paper", curvature=False, second_order_correction=False)
+PAPER = dict(slack="paper", curvature=False, second_order_correction=False, feasibility_step=False)
 
 
 def assert_same(batch, single, where=""):
@@ -145,7 +145,7 @@ def test_mixed_outcomes_in_one_batch():
     _, single = check_batch(mixed_batch(), "mixed", max_iterations=6)
     expected = [(ctma.Status.SUCCESS, False), (ctma.Status.SUCCESS, True), (ctma.Status.SUCCESS, True),
                 (ctma.Status.MAX_ITERATIONS, False), (ctma.Status.NUMERICAL_ERROR, False), (ctma.Status.SUCCESS, True),
-                (ctma.Status.NUMERICAL_ERROR, False)]
+                (ctma.Status.RANK_DEFICIENT, False)]
     assert [(r.status, r.status.success and r.extras["bound_active"]) for r in single] == expected
     assert single[3].iterations == 6 and single[4].iterations == 0 and single[5].iterations == 0
     assert "non-finite" in single[4].message and "rank-deficient" in single[6].message
@@ -231,35 +231,44 @@ def test_user_functional_is_solved_one_at_a_time():
     check_batch(problems, "user")
 
 
-def test_a_failing_compiled_loop_hands_its_stack_to_the_python_loop(monkeypatch):
-    """The compiled loop raises (a fault of numba or of the kernel): the stack's problems are
-    solved by the Python loop, with a warning, and ``solve`` falls back the same way."""
+def test_a_stack_that_raises_a_numerical_failure_is_solved_one_at_a_time(monkeypatch):
+    """The loop raises a numerical failure on a stack: each problem is solved alone through
+    ``solve`` (the same loop), so that only the problem that raised gets a failed Result; a
+    programming error raises."""
     from constrained_tma.solvers import gauss_newton_batch
 
     problems = list(monte_carlo())[:6]
-    python = [ctma.solve(p, kernel="python") for p in problems]
+    original = gauss_newton_batch.run
+    poisoned = problems[2]
 
-    def fail(batch, x0, options):
-        raise RuntimeError("boom")
+    def fail_on(batch, x0, options):
+        if any(p is poisoned for p in batch):
+            raise FloatingPointError("boom")
+        return original(batch, x0, options)
 
-    monkeypatch.setattr(gauss_newton_batch, "run", fail)
-    with pytest.warns(CompiledPathWarning, match="Python loop"):
-        batch = solve_batch(problems)
-    assert_same(batch, python, "raised")
-    with pytest.warns(CompiledPathWarning, match="Python loop"):
-        single = [ctma.solve(p) for p in problems]
-    assert_same(single, python, "raised in solve")
-    assert {r.extras["kernel"] for r in batch + single} == {"python"}    # the Result says which loop ran
-    with pytest.raises(CompiledPathWarning):   # outside pytest.warns the suite's filter makes it an error
-        ctma.solve(problems[0])
+    monkeypatch.setattr(gauss_newton_batch, "run", fail_on)
+    batch = solve_batch(problems)
+    assert [r.status for r in batch].count(ctma.Status.NUMERICAL_ERROR) == 1
+    assert batch[2].status is ctma.Status.NUMERICAL_ERROR and "boom" in batch[2].extras["detail"]
+    monkeypatch.setattr(gauss_newton_batch, "run", original)
+    others = [k for k in range(6) if k != 2]
+    assert_same([batch[k] for k in others], [ctma.solve(problems[k]) for k in others], "the others")
+
+    def bug(batch, x0, options):
+        raise NotImplementedError("a bug")
+
+    monkeypatch.setattr(gauss_newton_batch, "run", bug)
+    with pytest.raises(NotImplementedError):
+        solve_batch(problems)
 
 
-def test_python_kernel_is_solved_one_at_a_time(monkeypatch):
-    from constrained_tma.solvers import gauss_newton_batch
-
+def test_python_kernel_runs_the_same_loop():
+    """``kernel="python"``: the loop's own source run by the interpreter, one problem at a time:
+    the compiled loop's numbers (both call the same LAPACK and the same compiled helpers)."""
     problems = list(monte_carlo())[:3]
-    monkeypatch.setattr(gauss_newton_batch, "run", None)     # never called
-    assert_same(solve_batch(problems, kernel="python"), [ctma.solve(p, kernel="python") for p in problems])
+    python = solve_batch(problems, kernel="python")
+    assert_same(python, solve_batch(problems))
+    assert {r.extras["kernel"] for r in python} == {"python"}
 
 
 def test_solve_time_is_the_stack_time_shared():
@@ -317,6 +326,18 @@ def test_numba_caches_outside_the_installed_package(tmp_path):
     done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     kernel, cache_dir = done.stdout.split()
-    assert kernel == "compiled" and Path(cache_dir) == tmp_path / "constrained-tma" / "numba"
+    assert kernel == "compiled" and Path(cache_dir).parent == tmp_path / "constrained-tma" / "numba"
+    assert Path(cache_dir).name == jit.source_digest()
     assert any(Path(cache_dir).rglob("*.nbi"))           # the machine code went there
     assert cached_beside_the_package() == before         # and nothing new beside the package
+
+
+def test_the_cache_folder_changes_with_any_source(tmp_path, monkeypatch):
+    """numba checks a cached function against its own file only; the folder's digest covers
+    every module, so an edit of a callee's file leaves no stale caller behind."""
+    for name in ("a.py", "b.py"):
+        (tmp_path / name).write_text("x = 1\n")
+    monkeypatch.setattr(jit, "_SOURCES", (tmp_path,))
+    before = jit.source_digest()
+    (tmp_path / "b.py").write_text("x = 2\n")
+    assert jit.source_digest() != before

@@ -121,7 +121,7 @@ def test_equality_grids_reach_the_best_solvers_cost(figure):
     assert np.median([r.iterations for _, _, r, _ in results]) <= MEDIAN_ITERATIONS
 
 
-PAPER = {"slack": "paper", "curvature": False, "second_order_correction": False}
+PAPER = {"slack": "paper", "curvature": False, "second_order_correction": False, "feasibility_step": False}
 
 
 @pytest.mark.parametrize("name", ["paper-fig3", "aft-crossing", "port-side"])
@@ -156,17 +156,21 @@ def test_curvature_row_of_a_speed_bound_is_the_closed_form(scale, pulls):
     unit tangent of the speed circle, mu = -grad PI . grad S the multiplier: below the bound
     (speed 0.7 S_true, the data pull to faster, mu > 0) that row; above it (1.3 S_true, mu < 0)
     the curvature is negative and no row is added."""
-    from constrained_tma.solvers.gauss_newton import GaussNewton, _Iteration
-    from constrained_tma.solvers.gauss_newton_rows import curvature_rows
+    from constrained_tma.solvers import gauss_newton_batch, gauss_newton_kernels, gauss_newton_rows
 
     case = figure_scenario("rotation", 5e-3).realize(frequency=1.0)
     problem = case.modes["equality"]
     x = np.array([*case.truth[:2], scale * case.truth[2], scale * case.truth[3]])
     f, jac = problem.residuals_and_jacobian(x)
-    iteration = _Iteration(problem, {**GaussNewton.defaults})
-    values = iteration.values(x)
-    index, _, _, grads = iteration.slack_rows(x, f, values)
-    rows = curvature_rows(problem.bounds, x, f, jac, index, grads, values)
+    data, cons = gauss_newton_batch.pack([problem])
+    fj = np.empty((f.size, 5))
+    gauss_newton_kernels.residuals(0, x, data, fj)      # [J | f] as the loop holds it
+    values = np.array([b.value(x) for b in problem.bounds])
+    grads = np.array([b.q.gradient(x) for b in problem.bounds])
+    index = np.arange(len(problem.bounds))
+    out = np.empty((4, 4))
+    count = gauss_newton_rows.curvature_rows(0, cons, x, fj, f.size, index, index.size, grads, values, out)
+    rows = out[:count] if count else None
     v = x[2:]
     s = float(np.hypot(*v))
     grad_s = np.array([0.0, 0.0, *(v / s)])

@@ -9,7 +9,6 @@ import pytest
 import constrained_tma as ctma
 from constrained_tma import harness, storage
 from constrained_tma.executors import DaskExecutor, ProcessExecutor, SerialExecutor, make_executor
-from constrained_tma.failures import CompiledPathWarning
 from constrained_tma.solvers import get_solver
 from constrained_tma.solvers import gauss_newton_batch
 from constrained_tma.solvers.gauss_newton import GaussNewton
@@ -198,8 +197,8 @@ def test_output_needs_a_table_suffix(tmp_path):
 
 # -- failures -------------------------------------------------------------------------------
 def test_solver_raising_inside_run_gives_failed_rows_and_the_sweep_completes(monkeypatch):
-    """The compiled loop raising for the bounded stack: solve_batch warns and solves those
-    problems one at a time, where the solver raises too: failed rows, the sweep goes on."""
+    """The loop raising for the bounded stack: solve_batch solves those problems one at a time,
+    where the solver raises too: failed rows, the sweep goes on."""
     original = GaussNewton.run
     original_batch = gauss_newton_batch.run
 
@@ -215,8 +214,7 @@ def test_solver_raising_inside_run_gives_failed_rows_and_the_sweep_completes(mon
 
     monkeypatch.setattr(GaussNewton, "run", run)
     monkeypatch.setattr(gauss_newton_batch, "run", run_batch)
-    with pytest.warns(CompiledPathWarning, match="boom in the bounded stack"):
-        table = harness.sweep(tiny(runs=1), ["gauss-newton"])
+    table = harness.sweep(tiny(runs=1), ["gauss-newton"])
     bounded = table[table["mode"] != "unconstrained"]
     assert len(table) == len(FREQUENCIES) * 3
     assert not bounded["success"].any() and (bounded["status"] == "SOLVER_ERROR").all()

@@ -32,7 +32,8 @@ BAD = {  # solver -> option -> bad values; every option of every solver's defaul
         "max_iterations": ITERATION_LIMIT, "rtol": POSITIVE, "xtol": POSITIVE, "feas_rtol": POSITIVE,
         "lambda_init": POSITIVE, "lambda_growth": FACTOR_AT_LEAST_ONE, "lambda_cap": FACTOR_AT_LEAST_ONE,
         "max_halvings": [-1, 2.5, True, "40", None], "slack": ["paper-ish", "", 1, None],
-        "curvature": BOOL, "second_order_correction": BOOL, "kernel": ["numba", "", 1, None],
+        "curvature": BOOL, "second_order_correction": BOOL, "feasibility_step": BOOL,
+        "kernel": ["numba", "", 1, None],
     },
     "ipopt": {
         "max_iterations": ITERATION_LIMIT, "tol": POSITIVE, "hessian": ["bfgs", "", 1, None],
@@ -126,7 +127,7 @@ def test_one_iteration_stops_at_the_limit(solver, mode, fig6):
 EFFECT = {
     "gauss-newton": {"rtol": 1e-2, "xtol": 1e-2, "feas_rtol": 1e-2, "lambda_init": 1e-6, "lambda_growth": 2.0,
                      "lambda_cap": 10.0, "max_halvings": 0, "slack": "paper", "curvature": False,
-                     "second_order_correction": False, "kernel": "python"},
+                     "second_order_correction": False, "feasibility_step": False, "kernel": "python"},
     "ipopt": {"tol": 1e-3, "hessian": "exact", "phase_one": False},
     "sqp-box": {"tol": 1e-3, "feas_rtol": 1e-16, "initial_trust_radius": 1e-3, "qp_options": {"iter_limit": 3},
                 "qp_solver": "quadprog"},

@@ -199,10 +199,11 @@ def test_steps_bind_their_bounds(subproblems):
                                                   rel=1e-12)
 
 
-@pytest.mark.parametrize("name", ["half-plane", "equality", "relaxed-equality"])
+@pytest.mark.parametrize("name", ["half-plane", "equality", "relaxed-equality", "mixed-rows"])
 def test_box_qp_and_cone_steps_agree_on_linear_bounds(subproblems, name):
-    # Without the cone the two step solvers pose the same QP.
-    sub = dataclasses.replace(subproblems[name], cones=())
+    # Without the cone the two step solvers pose the same QP; "mixed-rows" has an equality and
+    # inequalities together (qpsolvers' y and z both carry multipliers).
+    sub = mixed_rows_subproblem() if name == "mixed-rows" else dataclasses.replace(subproblems[name], cones=())
     box = qp_steps.BoxQpStep().solve(sub)
     cone = cone_step.ConeStep("native").solve(sub)
     assert np.linalg.norm(box.w - cone.w) <= STEP_RTOL * max(1.0, np.linalg.norm(cone.w))
@@ -257,23 +258,6 @@ def mixed_rows_subproblem() -> qp_steps.StepProblem:
     return qp_steps.StepProblem(jac=np.vander(np.linspace(0.5, 2.0, 6), 4), res=np.linspace(-1.0, 1.0, 6),
                                 radius=2.0, rows=[[1.0, 0.0, 2.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, 1.0, -1.0]],
                                 lower=[0.5, -0.2, -np.inf], upper=[0.5, 0.1, 0.3])
-
-
-@pytest.mark.skipif("daqp" not in qpsolvers.available_solvers, reason="the direct call is DAQP's")
-def test_direct_daqp_step_is_the_qpsolvers_step(subproblems):
-    # Reference: the same QP through qpsolvers.solve_problem (BoxQpStep.qp_problem).
-    stepper = qp_steps.BoxQpStep("daqp")
-    subs = (loop_subproblems("sqp-box") + [dataclasses.replace(s, cones=()) for s in subproblems.values()]
-            + [mixed_rows_subproblem()])
-    assert any(len(s.linear_rows().eq) and len(s.linear_rows().ineq) for s in subs)  # both kinds together
-    for sub in subs:
-        rows = sub.linear_rows()
-        direct = stepper.solve(sub)
-        via = qp_steps.first_solved(lambda rung: stepper.solve_qp(rows, stepper.qp_problem(sub, rows), rung), 2)
-        assert direct.solved == via.solved
-        assert np.array_equal(direct.w, via.w)
-        assert np.array_equal(direct.row_multipliers, via.row_multipliers)
-        assert direct.iterations == via.iterations
 
 
 def _stacked_cone_data(sub):
@@ -370,12 +354,14 @@ def test_reported_cost_is_the_problems_cost_at_x(solver):
             assert res.cost == problem.cost(res.x)
 
 
-@pytest.mark.parametrize("solver, module, name", [("sqp-box", "daqp", "solve"),
+@pytest.mark.parametrize("solver, module, name", [("sqp-box", "qpsolvers", "solve_problem"),
                                                    ("sqp-soc", "clarabel", "DefaultSolver")])
 def test_a_programming_error_in_the_qp_step_raises(monkeypatch, solver, module, name):
-    """A TypeError inside the step's QP call (DAQP without an argument, say) is a bug: it raises,
-    instead of becoming a "failed step" that a success hides. A numerical refusal (ValueError)
-    is a failed step, recorded, and the solve goes on to a Result."""
+    """A TypeError inside the step's QP call (qpsolvers handing DAQP an argument it lacks, say)
+    is a bug: it raises, instead of becoming a "failed step" that a success hides. A numerical
+    refusal (ValueError) is a failed step, recorded, and the solve goes on to a Result. Each
+    step's entry point is patched: ``qpsolvers.solve_problem`` (every sqp-box backend) and
+    Clarabel's solver (sqp-soc's native step)."""
     library = pytest.importorskip(module)
     problem = ctma.load_scenario("fig6").realize(frequency=2.0).modes["equality"]
 
