@@ -14,7 +14,7 @@ numba checks a cached function against its own source file only, while the machi
 caller holds its callees' compiled in: after an edit of ``gauss_newton_kernels.py`` the cached
 loop of ``gauss_newton_loop.py`` ran the old functionals. So the folder is one per version of
 the compiled sources: ``.../numba/<digest>``, the digest of numba's version and of every module
-of the package (:func:`source_digest`). An explicit ``NUMBA_CACHE_DIR`` is used as it is.
+of the package that numba compiles (:func:`source_digest`). An explicit ``NUMBA_CACHE_DIR`` is used as it is.
 """
 
 from __future__ import annotations
@@ -39,11 +39,14 @@ def cache_root() -> Path:
 
 
 def source_digest() -> str:
-    """16 hex digits of numba's version and the package's modules (module docstring)."""
+    """16 hex digits of numba's version and of the package's modules that numba compiles
+    (those that use ``njit``; module docstring)."""
     digest = hashlib.sha256(importlib.metadata.version("numba").encode())
     for folder in _SOURCES:
         for path in sorted(folder.glob("*.py")) if folder.is_dir() else ():
-            digest.update(path.name.encode() + path.read_bytes())
+            text = path.read_bytes()
+            if b"njit" in text:
+                digest.update(path.name.encode() + text)
     return digest.hexdigest()[:16]
 
 

@@ -30,7 +30,7 @@ from numba import objmode
 from constrained_tma.jit import JIT, njit
 from constrained_tma.residual_kernel import fill_residuals, sample_ranges
 
-__all__ = ["KINDS", "column_products", "cost_and_check", "dot4", "finite", "finite_vector", "numpy_residuals",
+__all__ = ["KINDS", "column_products", "copy_rows", "cost_and_check", "dot4", "finite", "finite_vector", "numpy_residuals",
            "q_gradient", "q_hessian", "q_value", "residuals", "user_functionals"]
 
 KINDS = ("norm", "angle", "linear", "user")
@@ -102,6 +102,15 @@ def cost_and_check(fj, rows):  # pragma: no cover - compiled
 def dot4(a, b):  # pragma: no cover - compiled
     """``a @ b`` of two 4-vectors, as two pairs: ``(a0 b0 + a1 b1) + (a2 b2 + a3 b3)``."""
     return (a[0] * b[0] + a[1] * b[1]) + (a[2] * b[2] + a[3] * b[3])
+
+
+@njit(inline="always", **JIT)
+def copy_rows(dst, at, src, start, rows, cols):  # pragma: no cover - compiled
+    """``dst[at:at + rows, :cols] = src[start:start + rows, :cols]`` by loops (a slice assignment
+    compiles its shape checks and their messages: seconds)."""
+    for r in range(rows):
+        for c in range(cols):
+            dst[at + r, c] = src[start + r, c]
 
 
 @njit(**JIT)
@@ -197,7 +206,7 @@ def q_gradient(cons, p, i, x, out):  # pragma: no cover - compiled
     """dq_i/dx into out (4,); False where it is not finite (a singular point)."""
     kind, matrix = cons[0][i], cons[1][p, i]
     if kind == USER:
-        return _user_derivative(1, cons, p, i, x, out)
+        return _user_derivative(np.int64(1), cons, p, i, x, out)
     if kind == LINEAR:
         for j in range(4):
             out[j] = matrix[0, j]
@@ -225,9 +234,11 @@ def q_hessian(cons, p, i, x, out):  # pragma: no cover - compiled
     """d2q_i/dx2 into out (4, 4); False where it is not finite or not given."""
     kind, matrix = cons[0][i], cons[1][p, i]
     if kind == USER:
-        return _user_derivative(2, cons, p, i, x, out)
+        return _user_derivative(np.int64(2), cons, p, i, x, out)
     if kind == LINEAR:
-        out[:, :] = 0.0
+        for r in range(4):
+            for c in range(4):
+                out[r, c] = 0.0
         return True
     a, b = _affine(matrix, cons[2][p, i], x)
     r2 = a * a + b * b

@@ -32,8 +32,8 @@ import numpy as np
 from constrained_tma.jit import JIT, njit
 from constrained_tma.tolerances import FEASIBLE_STEP_RTOL, RANK_RTOL_FACTOR
 
-from .gauss_newton_kernels import (column_products, cost_and_check, dot4, finite, finite_vector, numpy_residuals,
-                                   q_gradient, q_value, residuals)
+from .gauss_newton_kernels import (column_products, copy_rows, cost_and_check, dot4, finite, finite_vector,
+                                   numpy_residuals, q_gradient, q_value, residuals)
 from .gauss_newton_rows import correct, curvature_rows, feasibility_step, violation
 from .lapack import geqrf, trtrs
 
@@ -100,7 +100,7 @@ def _slack_rows(p, cons, x, values, lam, lam0, data_cost, opts, index, grads, au
     their gradients into grads); returns their count. Starts lambda_i at the first violation."""
     lower, upper, scale = cons[6], cons[7], cons[8]
     lambda_init, paper = opts[5], opts[8]
-    k = 0
+    k = np.int64(0)     # not the literal 0: a callee would be compiled for both
     for i in range(values.shape[0]):
         b, kk = _slack(values[i], lower[p, i], upper[p, i], paper)
         if not (b < 0.0 if paper else b != 0.0):
@@ -120,47 +120,34 @@ def _slack_rows(p, cons, x, values, lam, lam0, data_cost, opts, index, grads, au
 
 
 @njit(**JIT)
-def _column_norms(a, rows):  # pragma: no cover - compiled
+def _qr_rank_deficient(a, rows, cols, tau):  # pragma: no cover - compiled
+    """QR of ``a[:rows, :cols]`` (Fortran order) in place, and the relative rank test on its
+    first four columns: some ``|R_jj| <= RANK_RTOL_FACTOR rows eps |a_j|``, a diagonal entry of
+    R with the columns scaled to unit norm at round-off (a zero column included)."""
     norms = np.zeros(4)
     for c in range(4):
         for r in range(rows):
             norms[c] += a[r, c] * a[r, c]
-    return np.sqrt(norms)
-
-
-@njit(**JIT)
-def _small_diagonal(r, rows, norms):  # pragma: no cover - compiled
-    """The relative rank test on a QR's R (``r[:4, :4]``) of rows rows with column norms
-    ``norms``: some ``|R_jj| <= RANK_RTOL_FACTOR rows eps |a_j|``, a diagonal entry of R with the
-    columns scaled to unit norm at round-off (a zero column included)."""
+    geqrf(a, rows, cols, tau)
     for j in range(4):
-        if not abs(r[j, j]) > RANK_RTOL_FACTOR * rows * _EPS * norms[j]:
+        if not abs(a[j, j]) > RANK_RTOL_FACTOR * rows * _EPS * math.sqrt(norms[j]):
             return True
     return False
-
-
-@njit(**JIT)
-def _unweighted_rank_deficient(fj, rows_data, grads, k, tau):  # pragma: no cover - compiled
-    """The rank test on ``[gradients of the rows present; J]``: the problem's own rank, without
-    the penalty's weights (which alone can make the weighted system's scaled R look singular)."""
-    a = np.empty((4, k + rows_data)).T      # Fortran order
-    a[:k] = grads[:k]
-    a[k:] = fj[:rows_data, :4]
-    norms = _column_norms(a, k + rows_data)
-    geqrf(a, k + rows_data, 4, tau)
-    return _small_diagonal(a, k + rows_data, norms)
 
 
 @njit(**JIT)
 def _factor(aug, rows, tau, step, fj, rows_data, grads, k):  # pragma: no cover - compiled
     """QR of ``aug[:rows]`` in place and the Gauss-Newton step ``U step = -Q^T rhs`` into step;
     returns 0, or the detail code of a rank-deficient problem or a non-finite step. The rank
-    test runs on the weighted system's R; only where it fires is the problem's own matrix
-    (:func:`_unweighted_rank_deficient`) factored to confirm it."""
-    norms = _column_norms(aug, rows)
-    geqrf(aug, rows, 5, tau)
-    if _small_diagonal(aug, rows, norms) and _unweighted_rank_deficient(fj, rows_data, grads, k, tau):
-        return 3
+    test runs on the weighted system's R; only where it fires is the problem's own matrix,
+    ``[gradients of the rows present; J]`` without the penalty's weights (which alone can make
+    the weighted system's scaled R look singular), factored to confirm it."""
+    if _qr_rank_deficient(aug, rows, 5, tau):
+        own = np.empty((5, k + rows_data)).T      # Fortran order
+        copy_rows(own, 0, grads, 0, k, 4)
+        copy_rows(own, k, fj, 0, rows_data, 4)
+        if _qr_rank_deficient(own, k + rows_data, 4, tau):
+            return 3
     for j in range(4):
         step[j] = -aug[j, 4]
     if trtrs(aug, 4, step) != 0 or not finite_vector(step, 4):
@@ -227,7 +214,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
     counters = np.zeros(3, dtype=np.int64)      # evaluations, halvings, corrections
     residuals(p, x, data, fj)
     counters[0] = 1
-    iterations, curved, status, detail = 0, 0, _MAX_ITERATIONS, 0
+    iterations, curved, status, detail = np.int64(0), np.int64(0), _MAX_ITERATIONS, np.int64(0)
     _values(p, cons, x, values)
     feasible = _feasible(p, cons, values, feas_rtol)
 
@@ -237,14 +224,15 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
             status, detail = _NUMERICAL, 1
             break
         k = _slack_rows(p, cons, x, values, lam, lam0, data_cost, opts, index, grads, aug)
-        extras = 0
+        extras = np.int64(0)
         if k and curvature:
             extras = curvature_rows(p, cons, x, fj, rows_data, index, k, grads, values, extra)
             curved += extras > 0
         rows = k + rows_data + extras       # rows ordered by weight: slack, data, curvature
-        aug[k:k + rows_data] = fj
-        aug[k + rows_data:rows, :4] = extra[:extras]
-        aug[k + rows_data:rows, 4] = 0.0
+        copy_rows(aug, k, fj, 0, rows_data, 5)
+        copy_rows(aug, k + rows_data, extra, 0, extras, 4)
+        for r in range(k + rows_data, rows):
+            aug[r, 4] = 0.0
         if k and not (finite(aug, k, 5) and finite(extra, extras, 4)):
             status, detail = _NUMERICAL, 2
             break
@@ -286,8 +274,10 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
 
     stepped = status == _SUCCESS and feasibility and m > 0 and \
         feasibility_step(p, cons, x, values, fj, rows_data, FEASIBLE_STEP_RTOL)
-    out_x[:] = x
-    out_values[:] = values
+    for c in range(4):
+        out_x[c] = x[c]
+    for i in range(m):
+        out_values[i] = values[i]
     numpy_residuals(p, x, data, out_f)
     counts[0], counts[1], counts[2], counts[3] = status, detail, iterations, counters[0]
     counts[4], counts[5], counts[6], counts[7] = counters[1], counters[2], curved, stepped

@@ -53,7 +53,7 @@ import numpy as np
 
 from constrained_tma.jit import JIT, njit
 
-from .gauss_newton_kernels import column_products, dot4, finite_vector, q_gradient, q_hessian, q_value
+from .gauss_newton_kernels import column_products, copy_rows, dot4, finite_vector, q_gradient, q_hessian, q_value
 from .lapack import geqrf, gesv, orgqr, syevd, trtrs
 
 __all__ = ["DEPENDENT_RTOL", "FEASIBILITY_MOVES", "basis_and_multipliers", "constrained_step", "correct",
@@ -90,32 +90,33 @@ def basis_and_multipliers(grads, count, rhs, basis, mu):  # pragma: no cover - c
     """An orthonormal basis of the span of grads[:count] (4-vectors) into basis[:rank] (returns
     rank) and the least-squares ``mu`` of ``sum_j mu_j grads[j] = rhs``, a gradient dependent on
     the ones before it (``DEPENDENT_RTOL``) getting mu_j = 0 (module docstring)."""
-    kept_grads, work, tau = np.empty((4, 4)).T, np.empty((4, 4)).T, np.empty(4)  # Fortran order
+    kept_grads = np.empty((4, 4)).T     # the kept gradients as columns; Fortran order for LAPACK
+    work, upper, tau = np.empty((4, 4)).T, np.empty((4, 4)).T, np.empty(4)
     kept = np.zeros(4, dtype=np.int64)
-    rank = 0
+    rank = np.int64(0)     # not the literal 0: a callee would be compiled for both
     for j in range(count):
         if rank == 4:
             break
-        g = grads[j]
-        size = math.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2] + g[3] * g[3])
-        kept_grads[:, rank] = g
-        work[:, :rank + 1] = kept_grads[:, :rank + 1]
+        for c in range(4):
+            kept_grads[c, rank] = grads[j, c]
+        copy_rows(work, 0, kept_grads, 0, 4, rank + 1)
         geqrf(work, 4, rank + 1, tau)
-        if abs(work[rank, rank]) > DEPENDENT_RTOL * size:
+        if abs(work[rank, rank]) > DEPENDENT_RTOL * math.sqrt(dot4(grads[j], grads[j])):
             kept[rank] = j
             rank += 1
-    mu[:count] = 0.0
+    for j in range(count):
+        mu[j] = 0.0
     if rank == 0:
         return 0
-    work[:, :rank] = kept_grads[:, :rank]
+    copy_rows(work, 0, kept_grads, 0, 4, rank)
     geqrf(work, 4, rank, tau)
-    upper = np.empty((4, 4)).T
-    upper[:, :] = work          # R, before orgqr overwrites it with Q
+    copy_rows(upper, 0, work, 0, 4, 4)      # R, before orgqr overwrites it with Q
     orgqr(work, 4, rank, rank, tau)
     projected = np.empty(rank)
     for q in range(rank):
-        basis[q] = work[:, q]
-        projected[q] = basis[q, 0] * rhs[0] + basis[q, 1] * rhs[1] + basis[q, 2] * rhs[2] + basis[q, 3] * rhs[3]
+        for c in range(4):
+            basis[q, c] = work[c, q]
+        projected[q] = dot4(basis[q], rhs)
     trtrs(upper, rank, projected)       # R mu_kept = Q^T rhs
     for q in range(rank):
         mu[kept[q]] = projected[q]
@@ -151,27 +152,33 @@ def curvature_rows(p, cons, x, fj, rows_data, index, count, grads, values, out):
             continue    # the data do not pull against the violated side
         if not q_hessian(cons, p, i, x, h):
             continue
-        total += 0.5 * mu_j * h
-        pulls = pulls or total.any()
+        for a in range(4):
+            for b in range(4):
+                total[a, b] += 0.5 * mu_j * h[a, b]
+                pulls = pulls or total[a, b] != 0.0
     if not pulls:
         return 0
     # Only the part in the tangent space of the rows present matters (their own rows fix the
     # step across them); for an angle the tangent part is zero, since its level sets are rays.
-    tangent = np.eye(4)
+    tangent = np.zeros((4, 4))
+    for a in range(4):
+        tangent[a, a] = 1.0
     for q in range(rank):
         for a in range(4):
             for b in range(4):
                 tangent[a, b] -= basis[q, a] * basis[q, b]
     reduced = _product4(tangent, _product4(total, tangent))
     sym = np.empty((4, 4)).T            # Fortran order: the eigenvectors come back in its columns
-    sym[:, :] = 0.5 * (reduced + reduced.T)
+    for a in range(4):
+        for b in range(4):
+            sym[a, b] = 0.5 * (reduced[a, b] + reduced[b, a])
     weights = np.empty(4)
     if syevd(sym, 4, weights) != 0:
         return 0
     floor = 1e-12 * max(max(abs(weights[0]), abs(weights[3])), 1e-300)
     if weights[3] <= 0.0 or not weights[3] > floor:
         return 0
-    rows = 0
+    rows = np.int64(0)
     while rows < 4 and weights[3 - rows] > floor:    # ascending order: the kept ones are the last
         rows += 1
     for r in range(rows):
@@ -219,20 +226,33 @@ def correct(p, cons, x, trial, index, count, grads, values):  # pragma: no cover
     return newton_onto(p, cons, trial, index, count, targets)
 
 
+@njit(inline="always", **JIT)
+def _combine(q, first, count, weights, out, reset):  # pragma: no cover - compiled
+    """``out (+)= sum_j weights[j] q[:, first + j]`` over count columns of q (4 x 4)."""
+    for c in range(4):
+        total = 0.0 if reset else out[c]
+        for j in range(count):
+            total += weights[j] * q[c, first + j]
+        out[c] = total
+
+
 @njit(**JIT)
 def constrained_step(p, cons, x, fj, rows_data, index, count, targets, step):  # pragma: no cover - compiled
     """The Gauss-Newton step onto the linearized targets (into step): ``min |J d + f|`` subject to
     ``A d = targets - q(x)`` (A: the gradients of ``index[:count]`` at x; ``fj``: [J | f] at x),
     by the null-space method: ``A^T = Q R``, ``d = Q_1 R^-T r + Q_2 y`` with y the least-squares
     solution of ``(J Q_2) y = -(f + J Q_1 R^-T r)``. False when A is not of full rank."""
-    at, tau, r = np.empty((count, 4)).T, np.empty(4), np.empty(count)     # A^T in Fortran order
+    at, tau, r = np.empty((4, 4)).T, np.empty(4), np.empty(count)     # A^T in Fortran order
+    grad, norms = np.empty(4), np.empty(count)
     for j in range(count):
         i = index[j]
         now = q_value(cons, p, i, x)
-        if not q_gradient(cons, p, i, x, at[:, j]) or not math.isfinite(now):
+        if not q_gradient(cons, p, i, x, grad) or not math.isfinite(now):
             return False
+        for c in range(4):
+            at[c, j] = grad[c]
+        norms[j] = math.sqrt(dot4(grad, grad))
         r[j] = targets[j] - now
-    norms = np.sqrt((at * at).sum(axis=0))
     if geqrf(at, 4, count, tau) != 0:
         return False
     for j in range(count):
@@ -241,25 +261,25 @@ def constrained_step(p, cons, x, fj, rows_data, index, count, targets, step):  #
     if trtrs(at, count, r, True) != 0:     # z = R^-T r
         return False
     q = np.empty((4, 4)).T
-    q[:, :count] = at
+    copy_rows(q, 0, at, 0, 4, count)
     orgqr(q, 4, 4, count, tau)
-    step[:] = 0.0                           # the least-norm move onto the linearized targets: Q_1 z
-    for j in range(count):
-        step += r[j] * q[:, j]
+    _combine(q, 0, count, r, step, True)    # the least-norm move onto the linearized targets: Q_1 z
     free = 4 - count
     if free > 0:
         system = np.empty((free + 1, rows_data)).T      # [J Q_2 | -(f + J d)], Fortran order
         for row in range(rows_data):
             for j in range(free):
-                system[row, j] = dot4(fj[row], q[:, count + j])
+                system[row, j] = fj[row, 0] * q[0, count + j] + fj[row, 1] * q[1, count + j] \
+                    + fj[row, 2] * q[2, count + j] + fj[row, 3] * q[3, count + j]
             system[row, free] = -(fj[row, 4] + dot4(fj[row], step))
         if geqrf(system, rows_data, free + 1, np.empty(free + 1)) != 0:
             return False
-        y = system[:free, free].copy()
+        y = np.empty(free)
+        for j in range(free):
+            y[j] = system[j, free]
         if trtrs(system, free, y) != 0:
             return False
-        for j in range(free):
-            step += y[j] * q[:, count + j]
+        _combine(q, count, free, y, step, False)
     return finite_vector(step, 4)
 
 
@@ -270,7 +290,7 @@ def feasibility_step(p, cons, x, values, fj, rows_data, rtol):  # pragma: no cov
     lower, upper, scale = cons[6], cons[7], cons[8]
     m = values.shape[0]
     index, targets = np.empty(m, dtype=np.int64), np.empty(m)
-    count = 0
+    count = np.int64(0)
     for i in range(m):
         if violation(values[i], lower[p, i], upper[p, i]) > rtol * scale[p, i]:
             index[count] = i
@@ -281,7 +301,9 @@ def feasibility_step(p, cons, x, values, fj, rows_data, rtol):  # pragma: no cov
     step = np.empty(4)
     if not constrained_step(p, cons, x, fj, rows_data, index, count, targets, step):
         return False
-    trial, trial_values = x + step, values.copy()
+    trial, trial_values = np.empty(4), np.empty(m)
+    for c in range(4):
+        trial[c] = x[c] + step[c]
     for _ in range(FEASIBILITY_MOVES):
         for i in range(m):
             trial_values[i] = q_value(cons, p, i, trial)
@@ -291,6 +313,8 @@ def feasibility_step(p, cons, x, values, fj, rows_data, rtol):  # pragma: no cov
         trial_values[i] = q_value(cons, p, i, trial)
     if not max_violation(p, cons, trial_values) < max_violation(p, cons, values):
         return False
-    x[:] = trial
-    values[:] = trial_values
+    for c in range(4):
+        x[c] = trial[c]
+    for i in range(m):
+        values[i] = trial_values[i]
     return True

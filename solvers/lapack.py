@@ -88,60 +88,88 @@ else:
     _dsyevd = _routine("dsyevd", _CHAR, _CHAR, _INT, _DOUBLE, _INT, _DOUBLE, _DOUBLE, _INT, _INT, _INT, _INT)
     _dgesv = _routine("dgesv", _INT, _INT, _DOUBLE, _INT, _INT, _DOUBLE, _INT, _INT)
 
-    @njit(**JIT)
-    def _ints(*values):  # pragma: no cover - compiled
-        out = np.empty(len(values), dtype=np.int32)
-        for k, v in enumerate(values):
-            out[k] = v
+    @njit(inline="always", **JIT)
+    def _ints(a, b, c, d, e, f):  # pragma: no cover - compiled
+        """LAPACK's integer arguments (int32, passed by pointer), from int64 sizes."""
+        out = np.empty(6, dtype=np.int32)
+        out[0], out[1], out[2], out[3], out[4], out[5] = a, b, c, d, e, f
         return out
 
+    @njit(inline="always", **JIT)
+    def _flags(a, b, c):  # pragma: no cover - compiled
+        out = np.empty(3, dtype=np.int8)
+        out[0], out[1], out[2] = a, b, c
+        return out
+
+    # Each routine is a small inlined shim that makes its sizes plain int64 before it calls the
+    # compiled body: numba would otherwise compile a body per literal size a caller passes.
     @njit(**JIT)
-    def geqrf(a, rows, cols, tau):  # pragma: no cover - compiled
-        """QR of ``a[:rows, :cols]`` (Fortran order) in place: R above the diagonal, the
-        reflectors below it and in tau."""
+    def _geqrf_body(a, rows, cols, tau):  # pragma: no cover - compiled
         work = np.empty(cols * _BLOCK)
-        n = _ints(rows, cols, a.shape[0], work.shape[0], 0)
+        n = _ints(rows, cols, a.shape[0], work.shape[0], 0, 0)
         _dgeqrf(n[0:].ctypes, n[1:].ctypes, a.ctypes, n[2:].ctypes, tau.ctypes, work.ctypes, n[3:].ctypes,
                 n[4:].ctypes)
         return n[4]
 
+    @njit(inline="always", **JIT)
+    def geqrf(a, rows, cols, tau):  # pragma: no cover - compiled
+        """QR of ``a[:rows, :cols]`` (Fortran order) in place: R above the diagonal, the
+        reflectors below it and in tau."""
+        return _geqrf_body(a, np.int64(rows), np.int64(cols), tau)
+
     @njit(**JIT)
-    def orgqr(a, rows, cols, reflectors, tau):  # pragma: no cover - compiled
-        """The first cols columns of Q, in place, from the first ``reflectors`` reflectors of
-        :func:`geqrf` (in ``a[:rows, :reflectors]`` and tau)."""
+    def _orgqr_body(a, rows, cols, reflectors, tau):  # pragma: no cover - compiled
         work = np.empty(cols * _BLOCK)
         n = _ints(rows, cols, reflectors, a.shape[0], work.shape[0], 0)
         _dorgqr(n[0:].ctypes, n[1:].ctypes, n[2:].ctypes, a.ctypes, n[3:].ctypes, tau.ctypes, work.ctypes,
                 n[4:].ctypes, n[5:].ctypes)
         return n[5]
 
+    @njit(inline="always", **JIT)
+    def orgqr(a, rows, cols, reflectors, tau):  # pragma: no cover - compiled
+        """The first cols columns of Q, in place, from the first ``reflectors`` reflectors of
+        :func:`geqrf` (in ``a[:rows, :reflectors]`` and tau)."""
+        return _orgqr_body(a, np.int64(rows), np.int64(cols), np.int64(reflectors), tau)
+
     @njit(**JIT)
-    def trtrs(a, n, b, transpose=False):  # pragma: no cover - compiled
-        """``U x = b[:n]`` (``U^T x = b[:n]`` with ``transpose``), U the upper triangle of
-        ``a[:n, :n]`` (Fortran order), x into b; ``info > 0``: an exactly zero diagonal entry."""
-        flags = _ints(_U, _T if transpose else _N, _N).astype(np.int8)
-        sizes = _ints(n, 1, a.shape[0], b.shape[0], 0)
+    def _trtrs_body(a, n, b, transpose):  # pragma: no cover - compiled
+        flags = _flags(_U, _T if transpose else _N, _N)
+        sizes = _ints(n, 1, a.shape[0], b.shape[0], 0, 0)
         _dtrtrs(flags[0:].ctypes, flags[1:].ctypes, flags[2:].ctypes, sizes[0:].ctypes, sizes[1:].ctypes, a.ctypes,
                 sizes[2:].ctypes, b.ctypes, sizes[3:].ctypes, sizes[4:].ctypes)
         return sizes[4]
 
+    @njit(inline="always", **JIT)
+    def trtrs(a, n, b, transpose=False):  # pragma: no cover - compiled
+        """``U x = b[:n]`` (``U^T x = b[:n]`` with ``transpose``), U the upper triangle of
+        ``a[:n, :n]`` (Fortran order), x into b; ``info > 0``: an exactly zero diagonal entry."""
+        return _trtrs_body(a, np.int64(n), b, np.bool_(transpose))
+
     @njit(**JIT)
-    def syevd(a, n, w):  # pragma: no cover - compiled
-        """Eigenvalues (ascending) of the symmetric ``a[:n, :n]`` (its lower triangle read) into
-        w, the eigenvectors into a's columns."""
+    def _syevd_body(a, n, w):  # pragma: no cover - compiled
         work, iwork = np.empty(1 + 6 * n + 2 * n * n), np.empty(3 + 5 * n, dtype=np.int32)
-        flags = _ints(_V, _L).astype(np.int8)
-        sizes = _ints(n, a.shape[0], work.shape[0], iwork.shape[0], 0)
+        flags = _flags(_V, _L, _L)
+        sizes = _ints(n, a.shape[0], work.shape[0], iwork.shape[0], 0, 0)
         _dsyevd(flags[0:].ctypes, flags[1:].ctypes, sizes[0:].ctypes, a.ctypes, sizes[1:].ctypes, w.ctypes,
                 work.ctypes, sizes[2:].ctypes, iwork.ctypes, sizes[3:].ctypes, sizes[4:].ctypes)
         return sizes[4]
 
+    @njit(inline="always", **JIT)
+    def syevd(a, n, w):  # pragma: no cover - compiled
+        """Eigenvalues (ascending) of the symmetric ``a[:n, :n]`` (its lower triangle read) into
+        w, the eigenvectors into a's columns."""
+        return _syevd_body(a, np.int64(n), w)
+
     @njit(**JIT)
-    def gesv(a, n, b):  # pragma: no cover - compiled
-        """``A x = b[:n]`` for ``A = a[:n, :n]`` (Fortran order, overwritten by its LU), x into b;
-        ``info > 0``: an exactly zero pivot (singular)."""
+    def _gesv_body(a, n, b):  # pragma: no cover - compiled
         pivots = np.empty(n, dtype=np.int32)
-        sizes = _ints(n, 1, a.shape[0], b.shape[0], 0)
+        sizes = _ints(n, 1, a.shape[0], b.shape[0], 0, 0)
         _dgesv(sizes[0:].ctypes, sizes[1:].ctypes, a.ctypes, sizes[2:].ctypes, pivots.ctypes, b.ctypes,
                sizes[3:].ctypes, sizes[4:].ctypes)
         return sizes[4]
+
+    @njit(inline="always", **JIT)
+    def gesv(a, n, b):  # pragma: no cover - compiled
+        """``A x = b[:n]`` for ``A = a[:n, :n]`` (Fortran order, overwritten by its LU), x into b;
+        ``info > 0``: an exactly zero pivot (singular)."""
+        return _gesv_body(a, np.int64(n), b)

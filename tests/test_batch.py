@@ -336,8 +336,12 @@ def test_the_cache_folder_changes_with_any_source(tmp_path, monkeypatch):
     """numba checks a cached function against its own file only; the folder's digest covers
     every module, so an edit of a callee's file leaves no stale caller behind."""
     for name in ("a.py", "b.py"):
-        (tmp_path / name).write_text("x = 1\n")
+        (tmp_path / name).write_text("from numba import njit\nx = 1\n")
     monkeypatch.setattr(jit, "_SOURCES", (tmp_path,))
     before = jit.source_digest()
-    (tmp_path / "b.py").write_text("x = 2\n")
+    (tmp_path / "b.py").write_text("from numba import njit\nx = 2\n")
     assert jit.source_digest() != before
+    (tmp_path / "c.py").write_text("x = 3\n")      # no compiled code: the same machine code
+    changed = jit.source_digest()
+    (tmp_path / "c.py").write_text("x = 4\n")
+    assert jit.source_digest() == changed
