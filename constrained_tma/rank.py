@@ -5,8 +5,8 @@ Jacobian (2N x 4) and the gradient of each constraint *active* at x (an equality
 inequality when its value is on a bound within ``ON_BOUND_RTOL`` of its scale, as the solvers
 decide it; a gradient that is NaN at a singular point is left out). Each of S's four columns
 is scaled to unit 2-norm, so that the test does not depend on the units of position and
-velocity, and S is factored by Householder QR (LAPACK ``dgeqrf``, through
-``scipy.linalg.lapack``). With unit columns ``|R_00| = 1``, and the state is *rank-deficient*
+velocity, and S is factored by Householder QR (LAPACK, :mod:`.lapack`; the gauss-newton loop
+applies the same compiled test, :func:`scaled_pivot` and :func:`threshold`, to its own factor). With unit columns ``|R_00| = 1``, and the state is *rank-deficient*
 at x when
 
     min_j |R_jj| <= RANK_RTOL_FACTOR * rows * eps
@@ -19,8 +19,7 @@ the margins it leaves on both sides are in :mod:`constrained_tma.tolerances`;
 The front door (:func:`constrained_tma.solve`) applies the test to every solver's finite
 estimate, before its other rules, and reports a rank-deficient one as
 ``Status.RANK_DEFICIENT`` whatever the solver said but ``SOLVER_ERROR``
-(:func:`constrained_tma.dispatch._result`). It costs about 10 us at N = 100 (15 us with a
-bound), once per solve.
+(:func:`constrained_tma.dispatch._result`). It costs some 10 us at N = 100, once per solve.
 
 What the test says at x is about x
     A constraint at a singular point has no gradient and adds no row: a solver stopped at
@@ -37,14 +36,38 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg.lapack import dgeqrf
 
+from .jit import JIT, njit
+from .lapack import geqrf
 from .tolerances import ON_BOUND_RTOL, RANK_RTOL_FACTOR
 
-__all__ = ["RankTest", "active_gradients", "rank_deficient", "rank_test", "rank_threshold", "smallest_pivot"]
+__all__ = ["RankTest", "active_gradients", "rank_deficient", "rank_test", "rank_threshold", "scaled_pivot",
+           "smallest_pivot", "threshold"]
 
 EPS = float(np.finfo(float).eps)
-_UPPER = np.triu(np.ones((4, 4)))
+
+
+@njit(**JIT)
+def threshold(rows):  # pragma: no cover - compiled
+    """``RANK_RTOL_FACTOR * rows * eps``: a scaled ``|R_jj|`` at or below it is rank-deficient."""
+    return RANK_RTOL_FACTOR * rows * EPS
+
+
+@njit(**JIT)
+def scaled_pivot(r):  # pragma: no cover - compiled
+    """The smallest ``|R_jj| / |R e_j|`` over the first four columns of a QR's R (the upper
+    triangle of ``r[:4, :4]``): the scaled diagonal, since ``R D`` is the R of ``S D`` for a
+    diagonal D and ``|R e_j| = |S e_j|`` (Q is orthogonal); 0 for a zero column, NaN when R is
+    not finite."""
+    pivot = math.inf
+    for j in range(4):
+        norm = 0.0
+        for i in range(j + 1):
+            norm += r[i, j] * r[i, j]
+        if not math.isfinite(norm):
+            return math.nan
+        pivot = min(pivot, abs(r[j, j]) / math.sqrt(norm) if norm > 0.0 else 0.0)
+    return pivot
 
 
 class RankTest(NamedTuple):
@@ -65,8 +88,8 @@ class RankTest(NamedTuple):
 
 
 def rank_threshold(rows: int) -> float:
-    """``RANK_RTOL_FACTOR * rows * eps``: a scaled ``|R_jj|`` at or below it is rank-deficient."""
-    return RANK_RTOL_FACTOR * rows * EPS
+    """:func:`threshold` (the compiled one) as a Python float."""
+    return float(threshold(rows))
 
 
 def _active_rows(problem, x, values=None) -> list:
@@ -96,10 +119,7 @@ def rank_test(problem, x, jacobian=None, values=None) -> RankTest | None:
     or a column norm not finite). ``jacobian``: ``problem.jacobian(x)`` and ``values``:
     ``problem.constraint_values(x)``, if known.
 
-    The columns are scaled after the factorization, not before: ``R(S D) = R(S) D`` for a
-    diagonal D, and the norm of R's column j is that of S's (Q is orthogonal), so the scaled
-    ``|R_jj|`` is ``|R_jj| / ||R e_j||`` of S's own QR (to rounding: Householder QR is
-    backward stable column by column)."""
+    The columns are scaled after the factorization (:func:`scaled_pivot`)."""
     x = np.asarray(x, dtype=float)
     if not math.isfinite(float(x.sum())):
         return None
@@ -111,12 +131,10 @@ def rank_test(problem, x, jacobian=None, values=None) -> RankTest | None:
     stacked[:data] = jac
     for k, gradient in enumerate(gradients, start=data):
         stacked[k] = gradient
-    factor, _, _, info = dgeqrf(stacked, overwrite_a=1)
-    r = factor[:4] * _UPPER                          # R (below its diagonal: the reflectors)
-    norms = np.einsum("ij,ij->j", r, r).tolist()     # squares of S's column norms; NaN from a NaN in S
-    if info != 0 or not all(map(math.isfinite, norms)):
+    info = geqrf(stacked, rows, 4, np.empty(4))
+    pivot = float(scaled_pivot(stacked))
+    if info != 0 or not math.isfinite(pivot):
         return None
-    pivot = min(abs(d) / math.sqrt(n) if n > 0.0 else 0.0 for d, n in zip(r.diagonal().tolist(), norms))
     return RankTest(pivot=pivot, threshold=rank_threshold(rows), rows=rows)
 
 

@@ -88,7 +88,7 @@ Rank
 
 One loop (``kernel``)
     The iteration exists once, in :mod:`.gauss_newton_loop`, numba-compiled with LAPACK for the
-    dense algebra (:mod:`.lapack`); it serves every Problem, a user-written functional by calling
+    dense algebra (:mod:`constrained_tma.lapack`); it serves every Problem, a user-written functional by calling
     back into its Python callables. ``"compiled"`` (default) runs its machine code;
     ``"python"`` runs the same source by the Python interpreter (its helpers compiled), for
     stepping through with a debugger: the same numbers, much slower.

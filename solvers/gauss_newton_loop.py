@@ -4,7 +4,7 @@ over a stack of same-shape problems (one, for ``ctma.solve``; :mod:`.gauss_newto
 The module docstring of :mod:`solvers.gauss_newton` has the maths and the names below are its
 names: slack rows with the lambda schedule, curvature rows and the second-order correction
 (:mod:`.gauss_newton_rows`), step halving, stopping and status, the rank test and the final
-feasibility step. The dense algebra is LAPACK's (:mod:`.lapack`): ``geqrf`` factors the
+feasibility step. The dense algebra is LAPACK's (:mod:`constrained_tma.lapack`): ``geqrf`` factors the
 augmented system ``[system | rhs]`` (Q kept as reflectors, so R's last column is ``Q^T rhs``),
 ``trtrs`` back-substitutes with U.
 
@@ -30,12 +30,13 @@ import math
 import numpy as np
 
 from constrained_tma.jit import JIT, njit
-from constrained_tma.tolerances import FEASIBLE_STEP_RTOL, RANK_RTOL_FACTOR
+from constrained_tma.rank import scaled_pivot, threshold
+from constrained_tma.tolerances import FEASIBLE_STEP_RTOL
 
 from .gauss_newton_kernels import (column_products, copy_rows, cost_and_check, dot4, finite, finite_vector,
                                    numpy_residuals, q_gradient, q_value, residuals)
 from .gauss_newton_rows import correct, curvature_rows, feasibility_step, violation
-from .lapack import geqrf, trtrs
+from constrained_tma.lapack import geqrf, trtrs
 
 __all__ = ["DETAIL", "STATUS", "solve_stack"]
 
@@ -121,18 +122,10 @@ def _slack_rows(p, cons, x, values, lam, lam0, data_cost, opts, index, grads, au
 
 @njit(**JIT)
 def _qr_rank_deficient(a, rows, cols, tau):  # pragma: no cover - compiled
-    """QR of ``a[:rows, :cols]`` (Fortran order) in place, and the relative rank test on its
-    first four columns: some ``|R_jj| <= RANK_RTOL_FACTOR rows eps |a_j|``, a diagonal entry of
-    R with the columns scaled to unit norm at round-off (a zero column included)."""
-    norms = np.zeros(4)
-    for c in range(4):
-        for r in range(rows):
-            norms[c] += a[r, c] * a[r, c]
+    """QR of ``a[:rows, :cols]`` (Fortran order) in place, and the front door's relative rank
+    test (``constrained_tma.rank``) on its first four columns."""
     geqrf(a, rows, cols, tau)
-    for j in range(4):
-        if not abs(a[j, j]) > RANK_RTOL_FACTOR * rows * _EPS * math.sqrt(norms[j]):
-            return True
-    return False
+    return not scaled_pivot(a) > threshold(rows)
 
 
 @njit(**JIT)

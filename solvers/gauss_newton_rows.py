@@ -1,6 +1,6 @@
 """The rows and moves the Gauss-Newton loop (:mod:`.gauss_newton_loop`) adds beyond the paper's:
 curvature rows of the constraints, Fletcher's second-order correction of trial points, and the
-final feasibility step (numba kernels; the dense algebra is LAPACK's, :mod:`.lapack`).
+final feasibility step (numba kernels; the dense algebra is LAPACK's, :mod:`constrained_tma.lapack`).
 
 Curvature of the constraints (``curvature``, default on; not in the paper)
     The slack row linearizes q and drops its curvature. Near an active bound the term the
@@ -54,7 +54,7 @@ import numpy as np
 from constrained_tma.jit import JIT, njit
 
 from .gauss_newton_kernels import column_products, copy_rows, dot4, finite_vector, q_gradient, q_hessian, q_value
-from .lapack import geqrf, gesv, orgqr, syevd, trtrs
+from constrained_tma.lapack import geqrf, gesv, orgqr, syevd, trtrs
 
 __all__ = ["DEPENDENT_RTOL", "FEASIBILITY_MOVES", "basis_and_multipliers", "constrained_step", "correct",
            "curvature_rows", "feasibility_step", "max_violation", "newton_onto", "violation"]
@@ -93,23 +93,34 @@ def basis_and_multipliers(grads, count, rhs, basis, mu):  # pragma: no cover - c
     kept_grads = np.empty((4, 4)).T     # the kept gradients as columns; Fortran order for LAPACK
     work, upper, tau = np.empty((4, 4)).T, np.empty((4, 4)).T, np.empty(4)
     kept = np.zeros(4, dtype=np.int64)
-    rank = np.int64(0)     # not the literal 0: a callee would be compiled for both
-    for j in range(count):
-        if rank == 4:
-            break
+    rank = np.int64(min(count, 4))
+    for j in range(rank):       # all at once: the usual case, every gradient independent
+        kept[j] = j
         for c in range(4):
-            kept_grads[c, rank] = grads[j, c]
-        copy_rows(work, 0, kept_grads, 0, 4, rank + 1)
-        geqrf(work, 4, rank + 1, tau)
-        if abs(work[rank, rank]) > DEPENDENT_RTOL * math.sqrt(dot4(grads[j], grads[j])):
-            kept[rank] = j
-            rank += 1
+            kept_grads[c, j] = grads[j, c]
+    copy_rows(work, 0, kept_grads, 0, 4, rank)
+    geqrf(work, 4, rank, tau)
+    independent = count <= 4
+    for j in range(rank):
+        independent = independent and abs(work[j, j]) > DEPENDENT_RTOL * math.sqrt(dot4(grads[j], grads[j]))
+    if not independent:         # one at a time, dropping the dependent ones
+        rank = 0
+        for j in range(count):
+            if rank == 4:
+                break
+            for c in range(4):
+                kept_grads[c, rank] = grads[j, c]
+            copy_rows(work, 0, kept_grads, 0, 4, rank + 1)
+            geqrf(work, 4, rank + 1, tau)
+            if abs(work[rank, rank]) > DEPENDENT_RTOL * math.sqrt(dot4(grads[j], grads[j])):
+                kept[rank] = j
+                rank += 1
+        copy_rows(work, 0, kept_grads, 0, 4, rank)
+        geqrf(work, 4, rank, tau)
     for j in range(count):
         mu[j] = 0.0
     if rank == 0:
         return 0
-    copy_rows(work, 0, kept_grads, 0, 4, rank)
-    geqrf(work, 4, rank, tau)
     copy_rows(upper, 0, work, 0, 4, 4)      # R, before orgqr overwrites it with Q
     orgqr(work, 4, rank, rank, tau)
     projected = np.empty(rank)

@@ -1,14 +1,16 @@
 """LAPACK for compiled code: SciPy's ``scipy.linalg.cython_lapack`` called from numba.
 
-The Gauss-Newton loop (:mod:`.gauss_newton_loop`) factors a (m x 5) system at every iterate and
-solves a few 4 x 4 problems. numba's ``np.linalg`` does these through LAPACK too, but it
+The Gauss-Newton loop (``solvers/gauss_newton_loop.py``) factors a (m x 5) system at every
+iterate and solves a few 4 x 4 problems; the front door's rank test (:mod:`.rank`) factors one
+(m x 4) matrix per solve. numba's ``np.linalg`` does these through LAPACK too, but it
 allocates its results, forms Q where only R is wanted and takes seconds to compile each; so the
 loop calls the LAPACK routines themselves, in place, on Fortran-ordered arrays:
 
 =========  ==========================================================================
 routine    use
 =========  ==========================================================================
-``geqrf``  Householder QR, Q kept as reflectors (R of ``[J | f]``, of the gradients)
+``geqrf``  Householder QR, Q kept as reflectors (R of ``[J | f]``, of the gradients): LAPACK's
+           ``dgeqr2``, the unblocked QR that ``dgeqrf`` itself runs below 32 columns
 ``orgqr``  Q of the gradients' QR (an orthonormal basis of their span)
 ``trtrs``  a triangular solve (back substitution)
 ``syevd``  the symmetric eigenproblem (the curvature rows; what ``np.linalg.eigh`` calls)
@@ -33,12 +35,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from constrained_tma.jit import JIT, njit
+from .jit import JIT, njit
 
 __all__ = ["geqrf", "gesv", "orgqr", "syevd", "trtrs"]
 
 _U, _L, _N, _T, _V = (ord(c) for c in "ULNTV")
-_BLOCK = 64     # workspace per column of geqrf and orgqr (LAPACK's block size is at most this)
+_BLOCK = 64     # workspace per column of orgqr (LAPACK's block size is at most this)
 
 
 if numba.config.DISABLE_JIT:    # pragma: no cover - the interpreted run of the loop (a subprocess)
@@ -82,7 +84,7 @@ else:
         llvm.add_symbol(symbol, get_cython_function_address("scipy.linalg.cython_lapack", name))
         return types.ExternalFunction(symbol, types.void(*arguments))
 
-    _dgeqrf = _routine("dgeqrf", _INT, _INT, _DOUBLE, _INT, _DOUBLE, _DOUBLE, _INT, _INT)
+    _dgeqr2 = _routine("dgeqr2", _INT, _INT, _DOUBLE, _INT, _DOUBLE, _DOUBLE, _INT)
     _dorgqr = _routine("dorgqr", _INT, _INT, _INT, _DOUBLE, _INT, _DOUBLE, _DOUBLE, _INT, _INT)
     _dtrtrs = _routine("dtrtrs", _CHAR, _CHAR, _CHAR, _INT, _INT, _DOUBLE, _INT, _DOUBLE, _INT, _INT)
     _dsyevd = _routine("dsyevd", _CHAR, _CHAR, _INT, _DOUBLE, _INT, _DOUBLE, _DOUBLE, _INT, _INT, _INT, _INT)
@@ -105,11 +107,10 @@ else:
     # compiled body: numba would otherwise compile a body per literal size a caller passes.
     @njit(**JIT)
     def _geqrf_body(a, rows, cols, tau):  # pragma: no cover - compiled
-        work = np.empty(cols * _BLOCK)
-        n = _ints(rows, cols, a.shape[0], work.shape[0], 0, 0)
-        _dgeqrf(n[0:].ctypes, n[1:].ctypes, a.ctypes, n[2:].ctypes, tau.ctypes, work.ctypes, n[3:].ctypes,
-                n[4:].ctypes)
-        return n[4]
+        work = np.empty(cols)
+        n = _ints(rows, cols, a.shape[0], 0, 0, 0)
+        _dgeqr2(n[0:].ctypes, n[1:].ctypes, a.ctypes, n[2:].ctypes, tau.ctypes, work.ctypes, n[3:].ctypes)
+        return n[3]
 
     @njit(inline="always", **JIT)
     def geqrf(a, rows, cols, tau):  # pragma: no cover - compiled
