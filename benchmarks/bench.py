@@ -24,10 +24,10 @@ Jacobian for the unconstrained mode, SLSQP in whitened variables with the speed 
 for the equality, both on the user's own NumPy residuals; each row with the largest relative
 cost gap to the baseline's optimum, and its ratio to the same SciPy code on this package's
 compiled ``Problem.residuals_and_jacobian`` (what a user of the package would get)
-(gauss-newton also with ``kernel="python"``, the Python loop, for comparison). Then the Monte
+(gauss-newton also with ``kernel="python"``, the same loop's source run by the interpreter, for comparison). Then the Monte
 Carlo throughput of ``solve_batch`` at B = 100, 1,000 and 10,000 fig8 problems (a mix of the
 unconstrained and equality modes, :mod:`bench_batch`) against ``solve`` one at a time in the
-same run (the compiled loop, and the Python loop) and against the issue's 1,200 problems/s,
+same run (the compiled loop, and the loop interpreted) and against the issue's 1,200 problems/s,
 how its time grows with B (the exponent of a log-log fit) and with the samples N (:func:`bench_batch.growth_with_n`); and the wall time
 of ``ctma reproduce`` as a user runs it (``--no-reproduce`` skips it; its phases:
 ``benchmarks/bench_reproduce.py``).
@@ -205,7 +205,7 @@ def goal_table(cases, repeats, solvers):
               f"{statistics.median(ours) / statistics.median(kernel):>7.2f}")
     print("(user: the SciPy code with the user's NumPy residuals, the issue's baseline; user+kernel: the same SciPy "
           "code on this package's compiled Problem residuals; cost gap: (ours - user's) / user's, negative: ours "
-          "lower; kernel=python: the Python loop, for comparison)")
+          "lower; kernel=python: the same loop's source interpreted, its helpers compiled)")
 
 
 def throughput_table(sizes, loop_count):
@@ -221,7 +221,7 @@ def throughput_table(sizes, loop_count):
     print(f"\nMonte Carlo throughput, gauss-newton, fig8 problems (N = {mixed[0].samples}), unconstrained and "
           f"equality alternating; CPU time, fastest of {bench_batch.REPEATS}")
     print(f"one at a time ({loop_count} problems): solve {loop_rate:.0f} problems/s (the compiled loop), "
-          f"solve(kernel='python') {python_rate:.0f} problems/s (the Python loop); issue 11: {ISSUE_THROUGHPUT:.0f}")
+          f"solve(kernel='python') {python_rate:.0f} problems/s (the loop interpreted); issue 11: {ISSUE_THROUGHPUT:.0f}")
     print(f"{'B':>7}{'batch p/s':>11}{'vs solve':>10}{'vs python':>11}{'vs 1,200':>10}{'us/problem':>12}"
           f"{'equal to solve':>16}")
     times = []
@@ -255,6 +255,26 @@ def reproduce_time() -> None:
           f"{'met' if seconds <= 45 else 'not met'} ({state}; phases: python benchmarks/bench_reproduce.py)")
 
 
+def first_compile_time() -> None:
+    """Seconds of the first gauss-newton solves (unconstrained, then the speed equality) in a
+    fresh process with an empty cache: numba compiling the loop, timed on its own."""
+    import subprocess
+    import sys
+    import tempfile
+
+    script = ("import time, constrained_tma as ctma\n"
+              "case = ctma.load_scenario('fig6').realize(frequency=1.0)\n"
+              "tic = time.perf_counter()\n"
+              "ctma.solve(case.problem); ctma.solve(case.modes['equality'])\n"
+              "print(time.perf_counter() - tic)\n")
+    with tempfile.TemporaryDirectory() as cache:
+        env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                              env={**env, "CTMA_CACHE": cache})
+    state = f"{float(done.stdout):.1f} s" if done.returncode == 0 else f"exit {done.returncode}: {done.stderr[-300:]}"
+    print(f"\nfirst use of gauss-newton with an empty cache (numba compiling the loop): {state}")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3, help="solves per case; the fastest is kept")
@@ -276,6 +296,8 @@ def main(argv=None) -> None:
         throughput_table(sorted(args.sizes), args.loop)
     if not args.no_reproduce:
         reproduce_time()
+    if "gauss-newton" in solvers:
+        first_compile_time()
     if args.goals:
         return
     print()

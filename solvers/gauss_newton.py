@@ -3,11 +3,11 @@
 Unconstrained (eqs. 4.5-4.7): at each iterate the weighted Jacobian J and residual f are
 factored by Householder QR, ``J = Q U``; the search direction solves ``U g = -Q^T f`` by back
 substitution (LAPACK ``trtrs``: no inverse, no normal equations); the step size z starts at 1
-and is halved until the performance index decreases. Q is never formed: LAPACK ``geqrf``
+and is halved until the performance index decreases. Q is never formed: LAPACK's QR
 factors the augmented matrix ``[J | f]``, whose R is ``[[U, Q^T f], [0, r]]`` (the reflectors
 that triangularize J, applied to f as a fifth column), so U is ``R[:4, :4]``, the projected
 right-hand side ``Q^T f`` is ``R[:4, 4]`` and its squared norm is the decrease the linear model
-predicts for the full step (:mod:`solvers.gauss_newton_linalg`).
+predicts for the full step (:mod:`solvers.gauss_newton_loop`).
 
 General bounds (eq. 4.8, eqs. 4.9-4.15 and A.6-A.8 written for any functional q)
     Every constraint ``lo <= q(x) <= hi`` of ``problem.bounds`` that is violated at an

@@ -121,6 +121,18 @@ def _slack_rows(p, cons, x, values, lam, lam0, data_cost, opts, index, grads, au
 
 
 @njit(**JIT)
+def _assemble(aug, k, fj, rows_data, extra, extras):  # pragma: no cover - compiled
+    """``[system | rhs]`` below the k slack rows: the data rows ``[J | f]``, then the curvature
+    rows with zero right-hand side (rows ordered by weight); returns its row count."""
+    rows = k + rows_data + extras
+    copy_rows(aug, k, fj, 0, rows_data, 5)
+    copy_rows(aug, k + rows_data, extra, 0, extras, 4)
+    for r in range(k + rows_data, rows):
+        aug[r, 4] = 0.0
+    return rows
+
+
+@njit(**JIT)
 def _qr_rank_deficient(a, rows, cols, tau):  # pragma: no cover - compiled
     """QR of ``a[:rows, :cols]`` (Fortran order) in place, and the front door's relative rank
     test (``constrained_tma.rank``) on its first four columns."""
@@ -221,11 +233,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
         if k and curvature:
             extras = curvature_rows(p, cons, x, fj, rows_data, index, k, grads, values, extra)
             curved += extras > 0
-        rows = k + rows_data + extras       # rows ordered by weight: slack, data, curvature
-        copy_rows(aug, k, fj, 0, rows_data, 5)
-        copy_rows(aug, k + rows_data, extra, 0, extras, 4)
-        for r in range(k + rows_data, rows):
-            aug[r, 4] = 0.0
+        rows = _assemble(aug, k, fj, rows_data, extra, extras)
         if k and not (finite(aug, k, 5) and finite(extra, extras, 4)):
             status, detail = _NUMERICAL, 2
             break
@@ -266,7 +274,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
             break
 
     stepped = status == _SUCCESS and feasibility and m > 0 and \
-        feasibility_step(p, cons, x, values, fj, rows_data, FEASIBLE_STEP_RTOL)
+        feasibility_step(p, cons, data, x, values, fj, rows_data, FEASIBLE_STEP_RTOL)
     for c in range(4):
         out_x[c] = x[c]
     for i in range(m):

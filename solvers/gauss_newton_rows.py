@@ -53,8 +53,10 @@ import numpy as np
 
 from constrained_tma.jit import JIT, njit
 
-from .gauss_newton_kernels import column_products, copy_rows, dot4, finite_vector, q_gradient, q_hessian, q_value
+from .gauss_newton_kernels import (column_products, copy_rows, dot4, finite_vector, q_gradient, q_hessian, q_value,
+                                   residuals)
 from constrained_tma.lapack import geqrf, gesv, orgqr, syevd, trtrs
+from constrained_tma.tolerances import FEASIBLE_STEP_RTOL
 
 __all__ = ["DEPENDENT_RTOL", "FEASIBILITY_MOVES", "basis_and_multipliers", "constrained_step", "correct",
            "curvature_rows", "feasibility_step", "max_violation", "newton_onto", "violation"]
@@ -64,6 +66,7 @@ __all__ = ["DEPENDENT_RTOL", "FEASIBILITY_MOVES", "basis_and_multipliers", "cons
 # direction to the tangent basis and gets no multiplier.
 DEPENDENT_RTOL = 1e-10
 FEASIBILITY_MOVES = 3   # Newton moves of the feasibility step (one is exact for norm bounds)
+FEASIBILITY_HALVINGS = 10   # halvings of its move along the bounds
 
 
 @njit(**JIT)
@@ -248,11 +251,12 @@ def _combine(q, first, count, weights, out, reset):  # pragma: no cover - compil
 
 
 @njit(**JIT)
-def constrained_step(p, cons, x, fj, rows_data, index, count, targets, step):  # pragma: no cover - compiled
-    """The Gauss-Newton step onto the linearized targets (into step): ``min |J d + f|`` subject to
+def constrained_step(p, cons, x, fj, rows_data, index, count, targets, step, along):  # pragma: no cover
+    """The Gauss-Newton step onto the linearized targets, ``step + along``: ``min |J d + f|`` subject to
     ``A d = targets - q(x)`` (A: the gradients of ``index[:count]`` at x; ``fj``: [J | f] at x),
     by the null-space method: ``A^T = Q R``, ``d = Q_1 R^-T r + Q_2 y`` with y the least-squares
-    solution of ``(J Q_2) y = -(f + J Q_1 R^-T r)``. False when A is not of full rank."""
+    solution of ``(J Q_2) y = -(f + J Q_1 R^-T r)``; step: the least-norm move ``Q_1 R^-T r``,
+    along: ``Q_2 y``, the move along the bounds. False when A is not of full rank."""
     at, tau, r = np.empty((4, 4)).T, np.empty(4), np.empty(count)     # A^T in Fortran order
     grad, norms = np.empty(4), np.empty(count)
     for j in range(count):
@@ -290,12 +294,15 @@ def constrained_step(p, cons, x, fj, rows_data, index, count, targets, step):  #
             y[j] = system[j, free]
         if trtrs(system, free, y) != 0:
             return False
-        _combine(q, count, free, y, step, False)
-    return finite_vector(step, 4)
+        _combine(q, count, free, y, along, True)
+    else:
+        for c in range(4):
+            along[c] = 0.0
+    return finite_vector(step, 4) and finite_vector(along, 4)
 
 
 @njit(**JIT)
-def feasibility_step(p, cons, x, values, fj, rows_data, rtol):  # pragma: no cover - compiled
+def feasibility_step(p, cons, data, x, values, fj, rows_data, rtol):  # pragma: no cover - compiled
     """The feasibility step (module docstring) of x, its q_i ``values`` and its [J | f] ``fj``, in
     place (fj is left as it was); True when it was taken."""
     lower, upper, scale = cons[6], cons[7], cons[8]
@@ -309,23 +316,54 @@ def feasibility_step(p, cons, x, values, fj, rows_data, rtol):  # pragma: no cov
             count += 1
     if count == 0 or count > 4:
         return False
-    step = np.empty(4)
-    if not constrained_step(p, cons, x, fj, rows_data, index, count, targets, step):
+    step, along = np.empty(4), np.empty(4)
+    if not constrained_step(p, cons, x, fj, rows_data, index, count, targets, step, along):
         return False
+    # The move along the bounds is halved until the cost is no higher than with none (where the
+    # linear model overshoots along a flat valley); the least-norm move alone is the last resort.
+    best, best_values = np.empty(4), np.empty(m)
     trial, trial_values = np.empty(4), np.empty(m)
+    limit = max_violation(p, cons, values)
+    least, least_cost = _candidate(p, cons, data, x, step, along, 0.0, index, count, targets, best, best_values,
+                                   limit)
+    z = 1.0
+    for _ in range(FEASIBILITY_HALVINGS):
+        ok, cost = _candidate(p, cons, data, x, step, along, z, index, count, targets, trial, trial_values, limit)
+        if ok and (not least or cost <= least_cost):
+            _keep(trial, trial_values, best, best_values)
+            least = True
+            break
+        z *= 0.5
+    if least:
+        _keep(best, best_values, x, values)
+    return least
+
+
+@njit(inline="always", **JIT)
+def _keep(point, point_values, x, values):  # pragma: no cover - compiled
     for c in range(4):
-        trial[c] = x[c] + step[c]
-    for _ in range(FEASIBILITY_MOVES):
+        x[c] = point[c]
+    for i in range(values.shape[0]):
+        values[i] = point_values[i]
+
+
+@njit(**JIT)
+def _candidate(p, cons, data, x, step, along, z, index, count, targets, trial, trial_values, limit):  # pragma: no cover
+    """``trial = x + step + z along`` moved onto the targets by Newton moves (up to
+    ``FEASIBILITY_MOVES``, until within ``FEASIBLE_STEP_RTOL``), its q_i into trial_values:
+    ``(violation below limit, cost at trial)``."""
+    m = trial_values.shape[0]
+    for c in range(4):
+        trial[c] = x[c] + step[c] + z * along[c]
+    for _ in range(FEASIBILITY_MOVES + 1):
         for i in range(m):
             trial_values[i] = q_value(cons, p, i, trial)
-        if max_violation(p, cons, trial_values) <= rtol or not newton_onto(p, cons, trial, index, count, targets):
+        if max_violation(p, cons, trial_values) <= FEASIBLE_STEP_RTOL:
             break
-    for i in range(m):
-        trial_values[i] = q_value(cons, p, i, trial)
-    if not max_violation(p, cons, trial_values) < max_violation(p, cons, values):
-        return False
-    for c in range(4):
-        x[c] = trial[c]
-    for i in range(m):
-        values[i] = trial_values[i]
-    return True
+        if not newton_onto(p, cons, trial, index, count, targets):
+            break
+    if not max_violation(p, cons, trial_values) < limit:
+        return False, math.inf
+    work = np.empty((2 * data[0].shape[1], 5))
+    residuals(p, trial, data, work)
+    return True, column_products(work, work.shape[0], 4)

@@ -6,7 +6,7 @@ on general constraints; and the front door's validation and fallbacks.
 
 ``solve`` solves one problem with the same machine code, so these tests check the stacking
 (packing, order, shapes, what a problem is stacked with), not the iteration itself: the compiled
-loop is compared with the Python loop, an independent implementation of the same iteration, in
+loop is compared with the same loop run wholly by Python (``NUMBA_DISABLE_JIT=1``) in
 ``test_compiled.py``.
 """
 

@@ -225,3 +225,38 @@ def test_a_small_decrease_after_halvings_is_not_convergence(kernel, start):
     res = ctma.solve(problem, "gauss-newton", x0=start, kernel=kernel, **PAPER)
     assert reference.success and res.success, (reference.message, res.message)
     assert res.cost <= reference.cost * (1.0 + 1e-8), (res.cost, reference.cost)
+
+
+# -- the feasibility step ------------------------------------------------------------------------
+def test_a_success_meets_its_bounds_to_the_feasibility_step_tolerance():
+    """Every gauss-newton SUCCESS on the figure-7 grid (speed equality and band) and the general
+    bounds meets its constraints to FEASIBLE_STEP_RTOL of their scale (feas_rtol, 1e-7, without
+    the step); with feasibility_step=False the penalty's point stays (the paper's method)."""
+    from constrained_tma.tolerances import FEASIBLE_STEP_RTOL
+    from test_batch import general_problems
+
+    problems = [p for mode in ("equality", "inequality") for _, p, _, _ in grid_results("rotation", 5e-3, mode)]
+    problems += general_problems()
+    stepped = 0
+    for k, problem in enumerate(problems):
+        res = ctma.solve(problem)
+        if res.success:
+            assert res.max_violation <= FEASIBLE_STEP_RTOL, (k, res.max_violation)
+            stepped += res.extras["feasibility_step"]
+    assert stepped > len(problems) // 4
+    equality = grid_results("rotation", 5e-3, "equality")[30][1]
+    assert ctma.solve(equality, feasibility_step=False).max_violation > 1e3 * FEASIBLE_STEP_RTOL
+
+
+def test_the_equality_cost_is_the_constrained_optimum_of_the_other_solvers():
+    """Figure 7a at f_n = 1 (the issue's case): without the step the penalty's point sits 3.6e-8
+    of the scale off |v| = S at a cost below the constrained optimum; with it the cost is that of
+    sqp-box and ipopt (independent solvers) to 1e-9 relative."""
+    problem = ctma.load_scenario("fig7").realize(frequency=1.0).modes["equality"]
+    ours, penalty = ctma.solve(problem), ctma.solve(problem, feasibility_step=False)
+    for other in ("sqp-box", "ipopt"):
+        reference = ctma.solve(problem, other)
+        assert reference.success
+        assert abs(ours.cost - reference.cost) <= 1e-9 * reference.cost, other
+        assert penalty.cost < reference.cost * (1.0 - 1e-7)      # the penalty's point: cheaper, infeasible
+    assert penalty.max_violation > 1e-8
