@@ -30,13 +30,13 @@ import math
 import numpy as np
 
 from constrained_tma.jit import JIT, njit
+from constrained_tma.lapack import geqrf, trtrs
 from constrained_tma.rank import scaled_pivot, threshold
 from constrained_tma.tolerances import FEASIBLE_STEP_RTOL
 
 from .gauss_newton_kernels import (column_products, copy_rows, cost_and_check, dot4, finite, finite_vector,
                                    numpy_residuals, q_gradient, q_value, residuals)
 from .gauss_newton_rows import correct, curvature_rows, feasibility_step, violation
-from constrained_tma.lapack import geqrf, trtrs
 
 __all__ = ["DETAIL", "STATUS", "solve_stack"]
 
@@ -46,14 +46,17 @@ DETAIL = ("", "non-finite residuals or Jacobian", "non-finite constraint rows",
           "no decrease after {max_halvings} halvings", "lambda reached its cap")
 _SUCCESS, _MAX_ITERATIONS, _STALLED, _INFEASIBLE, _NUMERICAL, _RANK_DEFICIENT = range(6)
 _EPS = float(np.finfo(float).eps)
-_ROUND_OFF_STEP = math.sqrt(_EPS)    # gauss_newton.ROUND_OFF_STEP
+# A step this small relative to the state that still cannot decrease PI_c is at round-off (the
+# square root of the machine epsilon: the floor of a zero-residual problem), not a stall.
+_ROUND_OFF_STEP = math.sqrt(_EPS)
 COUNTS = ("status", "detail", "iterations", "evaluations", "halvings", "corrections", "curvature_rows",
           "feasibility_step")
 
 
 @njit(**JIT)
 def _slack(q, lower, upper, paper):  # pragma: no cover - compiled
-    """``(b, k)``: ``gauss_newton.paper_slack`` or ``single_root_slack``."""
+    """``(b, k = db/dq)``: the paper's slack, eq. (4.9) (``(hi - q)(q - lo)``, k of eq. A.8; one-
+    sided: ``q - lo`` or ``hi - q``), or the single root ``q - t`` (t the violated bound, 0 inside)."""
     if paper:
         if math.isfinite(lower) and math.isfinite(upper):
             return (upper - q) * (q - lower), upper + lower - 2.0 * q
