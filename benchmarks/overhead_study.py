@@ -159,7 +159,8 @@ def timed(fn, problem, x0):
     return out, time.perf_counter() - tic
 
 
-def main(argv=None) -> int:
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line of the module docstring."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", default="2221ead", help="git revision of the old solvers (default: the last one "
                         "before these changes; 'none': skip)")
@@ -168,29 +169,32 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--solvers", nargs="+", default=list(SOLVERS))
     parser.add_argument("--ablate", action="store_true", help=f"also time {', '.join(ABLATIONS)}")
-    args = parser.parse_args(argv)
-    ablations = list(ABLATIONS) if args.ablate and "scipy-slsqp" in args.solvers else []
+    return parser.parse_args(argv)
 
-    old = solvers_at(args.before) if args.before != "none" else None
+
+def variants_of(solver_names, ablations, old) -> dict:
+    """The timed variants by ``(name, "after" | "before")``: each solver of this checkout, of the
+    old ``solvers`` package ``old`` (if any), and the ablations."""
     variants = {}
-    for name in args.solvers:
+    for name in solver_names:
         variants[name, "after"] = front_door(get_solver(name), name)
         if old is not None:
             variants[name, "before"] = front_door(old.get_solver(name), name)
     for name in ablations:
         variants[name, "after"] = ablated(name)
-    cases = problems(args.sets, args.runs)
-    print(f"{len(cases)} problems ({', '.join(args.sets)}; runs 0..{args.runs - 1}), fastest of "
-          f"{args.repeats}, before = {args.before}")
-    for fn in variants.values():  # warm up imports and caches
-        fn(cases[0][2], cases[0][3])
+    return variants
+
+
+def time_all(cases, variants: dict, repeats: int) -> tuple[dict, dict]:
+    """Per ``(set, mode, key)`` the fastest of ``repeats`` times of every problem, and per
+    ``(problem index, key)`` the last result; the variants and the baseline interleaved."""
     times: dict = {}
     results: dict = {}
     order = np.random.default_rng(0)
     for index, (set_name, mode, p, x0) in enumerate(cases):
         keys = [*variants, ("baseline", "baseline")]
         best = dict.fromkeys(keys, np.inf)
-        for repeat in range(args.repeats):
+        for repeat in range(repeats):
             # A new random order each time: a variant run right after its twin, or after the
             # baseline's SciPy code, finds code and data warm (measured: up to 12% faster in a
             # fixed order).
@@ -203,10 +207,14 @@ def main(argv=None) -> int:
                 results[index, key] = out
         for key in keys:
             times.setdefault((set_name, mode, key), []).append(best[key])
+    return times, results
 
+
+def print_times(sets, names, cases, times: dict, results: dict) -> None:
+    """The table of median and total times per set, mode and solver, with their ratios."""
     print(f"\n{'set':<10}{'mode':<15}{'solver':<24}{'after ms':>9}{'before ms':>10}{'after/before':>13}"
           f"{'baseline ms':>12}{'after/base':>11}{'after s':>9}{'before s':>9}")
-    for set_name in args.sets:
+    for set_name in sets:
         for mode in ("unconstrained", "equality", "inequality", "general"):
             base = times.get((set_name, mode, ("baseline", "baseline")))
             if not base:
@@ -214,7 +222,7 @@ def main(argv=None) -> int:
             with_baseline = [b for b, r in zip(base, [results[i, ("baseline", "baseline")] for i, c in
                                                       enumerate(cases) if c[:2] == (set_name, mode)]) if r is not None]
             base_ms = statistics.median(with_baseline) * 1e3 if with_baseline else np.nan
-            for name in args.solvers + ablations:
+            for name in names:
                 after = times[set_name, mode, (name, "after")]
                 before = times.get((set_name, mode, (_solver_of(name), "before")))
                 a_ms = statistics.median(after) * 1e3
@@ -222,13 +230,14 @@ def main(argv=None) -> int:
                 print(f"{set_name:<10}{mode:<15}{name:<24}{a_ms:>9.3f}{b_ms:>10.3f}{a_ms / b_ms:>13.2f}"
                       f"{base_ms:>12.3f}{a_ms / base_ms:>11.2f}{sum(after):>9.3f}"
                       f"{sum(before) if before else np.nan:>9.3f}")
-    if old is None:
-        return 0
 
+
+def check_correctness(names, cases, results: dict) -> int:
+    """Print the correctness gate (after against before, per problem) and any mismatch; 1 if one."""
     print(f"\ncorrectness: same status and cost within {COST_RTOL:g} relative (or identical x), per problem")
     print(f"{'solver':<24}{'problems':>9}{'gate ok':>8}{'same x':>8}{'same it':>8}{'same ev':>8}{'worst cost rel':>16}")
     failures = []
-    for name in args.solvers + ablations:
+    for name in names:
         ok = same_x = same_it = same_ev = 0
         worst = 0.0
         for index, (set_name, mode, p, _) in enumerate(cases):
@@ -248,6 +257,24 @@ def main(argv=None) -> int:
     for row in failures:
         print("  MISMATCH", *row)
     return 1 if failures else 0
+
+
+def main(argv=None) -> int:
+    """Time every variant on every problem, print the table and the correctness gate; 1 on a mismatch."""
+    args = parse_args(argv)
+    ablations = list(ABLATIONS) if args.ablate and "scipy-slsqp" in args.solvers else []
+    old = solvers_at(args.before) if args.before != "none" else None
+    variants = variants_of(args.solvers, ablations, old)
+    cases = problems(args.sets, args.runs)
+    print(f"{len(cases)} problems ({', '.join(args.sets)}; runs 0..{args.runs - 1}), fastest of "
+          f"{args.repeats}, before = {args.before}")
+    for fn in variants.values():  # warm up imports and caches
+        fn(cases[0][2], cases[0][3])
+    times, results = time_all(cases, variants, args.repeats)
+    print_times(args.sets, args.solvers + ablations, cases, times, results)
+    if old is None:
+        return 0
+    return check_correctness(args.solvers + ablations, cases, results)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,8 @@ Step
     built by :mod:`.sqp_model` from the least-squares data reduced by QR (``||A u + f||^2 =
     ||R u + Q^T f||^2 + const``: the 4 x 4 triangle and the part of the residual a step can
     change); its solvers are in :mod:`.qp_steps` (box QP) and :mod:`.cone_step` (cones), the
-    merit function's pieces in :mod:`.sqp_merit`. What the loop reads of the bounds (kinds,
+    merit function's pieces in :mod:`.sqp_merit`, the step's solution, merit model and trial
+    point in :mod:`.sqp_step`. What the loop reads of the bounds (kinds,
     sides, scales, labels) is gathered once per solve (:class:`.sqp_model.BoundSet`), and a
     trial point's values of the bounds serve the model and, if it is accepted, the next iterate.
 
@@ -37,7 +38,7 @@ Curvature of the linearized bounds
     stays a QR problem): ``M = sum_i mu_i Hess q_i(x)`` projected onto the null space of the
     active bounds' gradients (only that reduced Hessian matters to SQP, and an angle's
     indefinite Hessian vanishes there), then its positive-semidefinite part ``M_+``
-    (eigen-decomposition, positive eigenvalues only; :func:`.sqp_model.curvature_rows`). For
+    (eigen-decomposition, positive eigenvalues only; :func:`.sqp_curvature.curvature_rows`). For
     one speed bound it is ``(mu / 2S) (t . g_v)^2``, t the unit tangent of v, as before. A lower
     bound holding a norm up (``mu < 0``) makes the term concave and is left out; such a bound
     converges linearly. A user functional without a Hessian contributes nothing. Cones carry
@@ -142,7 +143,6 @@ unit of scaled violation), ``rejected_steps``, ``restorations``, ``fallback_step
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -151,14 +151,11 @@ from constrained_tma.result import Status
 
 from .base import Outcome, Solver
 from .cone_step import ConeStep
-from .linalg4 import solve4
 from .qp_steps import BoxQpStep
-from .step_problem import Step
-from .sqp_merit import Tally, Trial, model_violation, raise_penalties, second_order_correction, step_multipliers
+from .sqp_merit import Tally, Trial
 from .sqp_model import (  # noqa: F401 (BOX_CAP, KAPPA, relax_step: the method's constants and API)
-    BOX_CAP, KAPPA, BoundSet, Linearization, linearize, relax, relax_step)
-
-ACCEPT = 1e-4         # least actual / predicted merit reduction of an accepted step
+    BOX_CAP, KAPPA, BoundSet, linearize, relax_step)
+from .sqp_step import ACCEPT, propose, solve_step, try_step, vector_norm
 
 
 class _Sqp(Solver):
@@ -205,154 +202,106 @@ class _Sqp(Solver):
         """The SQP loop of the module docstring."""
         stepper = self.stepper(options)
         bound_set = BoundSet(problem.bounds, stepper.exact_norms)  # per-bound data, once per solve
-        m, scales = bound_set.m, bound_set.scales
         feas_rtol, tol = options["feas_rtol"], options["tol"]
-        x = np.array(x0, dtype=float)
-        f, jac = problem.residuals_and_jacobian(x)
+        mu = np.zeros(bound_set.m)           # merit penalties, PI per unit of each constraint
+        multipliers = np.zeros(bound_set.m)  # last step's row multipliers (curvature term)
+        here = Trial.at(problem, np.array(x0, dtype=float), mu, bound_set)  # the iterate
+        worst = bound_set.scaled_max(here.violations)
         evaluations, iterations = 1, 0
-        diag = np.zeros(4)
-        delta = None
-        mu = np.zeros(m)           # merit penalties, PI per unit of each constraint
-        multipliers = np.zeros(m)  # last step's row multipliers (curvature term)
-        values = bound_set.values(x)
-        violation = bound_set.violations(values)
-        worst = bound_set.scaled_max(violation)
+        diag, delta = np.zeros(4), None
         tally = Tally()
         status, detail = Status.MAX_ITERATIONS, ""
 
         while iterations < options["max_iterations"]:
-            if not (np.isfinite(f).all() and np.isfinite(jac).all()):
+            if not (np.isfinite(here.f).all() and np.isfinite(here.jac).all()):
                 status, detail = Status.NUMERICAL_ERROR, "non-finite residuals or Jacobian"
                 break
-            columns = np.sqrt(np.add.reduce(jac * jac, axis=0))  # np.linalg.norm(jac, axis=0)
-            diag = np.maximum(diag, np.where(columns > 0.0, columns, 1.0))
-            scaled_x = _norm(diag * x)
+            diag, scaled_x = _column_scaling(diag, here)
             if delta is None:
                 delta = options["initial_trust_radius"] * (scaled_x if scaled_x > 0.0 else 1.0)
             iterations += 1
             negligible = tol * (tol + scaled_x)
-            try:
-                lin = linearize(problem, x, f, jac, diag, delta, stepper.exact_norms, multipliers, negligible,
-                                bound_set=bound_set, values=values)
-            except np.linalg.LinAlgError:
-                status, detail = Status.NUMERICAL_ERROR, "rank-deficient Jacobian"
-                break
-            if not np.isfinite(lin.expected).all():
-                status, detail = Status.NUMERICAL_ERROR, "non-finite Gauss-Newton step"
+            lin, failure = _linearization(problem, here, diag, delta, stepper.exact_norms, multipliers, negligible,
+                                          bound_set)
+            if failure:
+                status, detail = Status.NUMERICAL_ERROR, failure
                 break
             tally.curvature_rows += lin.curvature is not None
             feasible = worst <= feas_rtol
-            if feasible and lin.expected_exact and _norm(lin.expected) <= negligible:
+            if feasible and lin.expected_exact and vector_norm(lin.expected) <= negligible:
                 # The closed-form step solves the subproblem whenever the box is inactive
                 # (exactly for linearized bounds, to second order in the step for a cone):
                 # negligible, it certifies convergence without a QP that would be degenerate.
                 status = Status.SUCCESS
                 break
             lin, step = solve_step(stepper, lin, tally)
-
-            g = lin.scale * step.w
-            u = diag * g
-            step_inf, step_norm = float(np.abs(u).max()), _norm(u)
-            cost = float(f @ f)
-            model_f = jac @ g + f
-            predicted_cost = cost - float(model_f @ model_f)
-            if lin.curvature is not None:
-                predicted_cost -= float(np.sum((lin.curvature @ g) ** 2))
-            trial_x = x + g
-            if m:
-                trial_values = bound_set.values(trial_x)  # for the model's exact sides and the trial
-                drop = violation - model_violation(problem, x, g, lin, bound_set, trial_values)
-                multipliers, cone_multipliers = step_multipliers(lin, step, m)
-                mu = np.maximum(mu, 2.0 * np.maximum(np.abs(multipliers), cone_multipliers))
-                mu = raise_penalties(mu, drop, predicted_cost, scales)
-                merit = cost + float(mu @ violation)
-                predicted = predicted_cost + float(mu @ drop)
-            else:  # no bounds: the merit is PI
-                merit, predicted = cost, predicted_cost
-            if feasible and (predicted <= tol * merit or step_norm <= negligible):
+            proposal = propose(problem, here, diag, lin, step, bound_set, mu, multipliers)
+            mu, multipliers, step_norm = proposal.mu, proposal.multipliers, proposal.step_norm
+            if feasible and (proposal.predicted <= tol * proposal.merit or step_norm <= negligible):
                 status = Status.SUCCESS
                 break
 
-            trial = Trial.at(problem, trial_x, mu, bound_set, trial_values if m else [])
-            evaluations += 1
-            ratio = trial.ratio(merit, predicted)
-            if ratio < ACCEPT and m and (trial.violations > 0.0).any():
-                # Second-order correction (Maratos effect): a step along a linearized curved
-                # bound leaves its surface by a second-order amount, which a large penalty can
-                # make the merit reject however good the step.
-                corrected_x = second_order_correction(problem, x, g, lin, trial.x, trial.violations)
-                if corrected_x is not None:
-                    corrected = Trial.at(problem, corrected_x, mu, bound_set)
-                    evaluations += 1
-                    if corrected.ratio(merit, predicted) >= ACCEPT:
-                        tally.corrections += 1
-                        trial, ratio = corrected, corrected.ratio(merit, predicted)
+            trial, ratio, spent = try_step(problem, here, lin, proposal, bound_set, tally)
+            evaluations += spent
             scaled_x = None  # ||D x|| of the new iterate, computed once when needed
             if ratio >= ACCEPT:
-                x, f, jac, values, violation = trial.x, trial.f, trial.jac, trial.values, trial.violations
-                worst = bound_set.scaled_max(violation)
-                if worst <= feas_rtol and (merit - trial.merit <= tol * merit and ratio > 0.25):
+                here, worst = trial, bound_set.scaled_max(trial.violations)
+                if worst <= feas_rtol and (proposal.merit - trial.merit <= tol * proposal.merit and ratio > 0.25):
                     status = Status.SUCCESS
                     break
-                scaled_x = _norm(diag * x)
+                scaled_x = vector_norm(diag * here.x)
                 if worst <= feas_rtol and step_norm <= tol * (tol + scaled_x):
                     status = Status.SUCCESS
                     break
             else:
                 tally.rejected_steps += 1
-            if ratio < 0.25:
-                delta = 0.25 * step_inf
-            elif ratio > 0.75 and step_inf >= 0.99 * delta:
-                delta *= 2.0
-            if not delta > 1e-15 * (_norm(diag * x) if scaled_x is None else scaled_x):  # NaN too
+            delta = _updated_radius(delta, ratio, proposal.step_inf)
+            if not delta > 1e-15 * (vector_norm(diag * here.x) if scaled_x is None else scaled_x):  # NaN too
                 status, detail = Status.STALLED, "trust region collapsed"
                 break
-
-        extras = {"qp_solver": stepper.name, "kernel": stepper.kernel, "trust_radius": delta,
-                  "penalties": {label: float(p) for label, p in zip(bound_set.labels, mu.tolist())},
-                  "penalty": float(np.max(mu * scales)) if m else 0.0, **tally.report()}
-        if detail:
-            extras["detail"] = detail
-        # f is the residuals at x (the start or an accepted trial): PI for the front door.
-        return Outcome(x=x, status=status, iterations=iterations, evaluations=evaluations, extras=extras,
-                       cost=float(f @ f))
+        return _outcome(here, status, detail, iterations, evaluations, stepper, bound_set, mu, delta, tally)
 
 
-def _norm(v: np.ndarray) -> float:
-    """``np.linalg.norm`` of a vector (the same ``sqrt(v . v)``) without its wrapper's cost."""
-    return math.sqrt(v.dot(v))
+def _column_scaling(diag: np.ndarray, here: Trial) -> tuple[np.ndarray, float]:
+    """Moré's scaling raised to the iterate's Jacobian (``D_i``: the largest norm of column i
+    so far, 1 for a zero column), and ``||D x||``."""
+    columns = np.sqrt(np.add.reduce(here.jac * here.jac, axis=0))  # np.linalg.norm(jac, axis=0)
+    diag = np.maximum(diag, np.where(columns > 0.0, columns, 1.0))
+    return diag, vector_norm(diag * here.x)
 
 
-def solve_step(stepper, lin: Linearization, tally: Tally) -> tuple[Linearization, Step]:
-    """The step of ``lin``'s subproblem: the Gauss-Newton step if it meets the bounds, else the
-    step solver's, after a restoration if it proves the subproblem infeasible, else (if it
-    fails) the expected step brought into the box (see the module docstring)."""
-    gauss_newton = solve4(lin.sub.jac, -lin.sub.res)
-    if lin.sub.admits(gauss_newton):
-        # It solves the subproblem (as a dogleg takes it inside its region), where an interior
-        # point would only meet a bound active with a zero multiplier, its degenerate case.
-        return lin, Step(w=gauss_newton, solved=True, iterations=0,
-                         row_multipliers=np.zeros(lin.sub.row_count), cone_multipliers=np.zeros(len(lin.sub.cones)))
-    step = stepper.solve(lin.sub)
-    tally.qp_solves += 1
-    # qpsolvers does not say why a backend found no solution: with several rows, ask phase 1.
-    suspect = step.infeasible or (not step.solved and not stepper.exact_norms and lin.sub.row_count > 1)
-    least = stepper.least_violation(lin.sub) if suspect else None
-    if least is not None:
-        tally.restorations += 1
-        tally.add_iterations(step)
-        lin = relax(lin, least)
-        step = stepper.solve(lin.sub)
-        tally.qp_solves += 1
-    tally.add_iterations(step)
-    if not step.solved:
-        tally.fallback_steps += 1
-        tally.last_qp_failure = step.detail
-        expected = lin.expected / lin.norm
-        largest = float(np.max(np.abs(expected)))
-        step = Step(w=expected * (min(1.0, lin.sub.radius / largest) if largest > 0.0 else 1.0), solved=True,
-                    row_multipliers=np.zeros(lin.sub.row_count), cone_multipliers=np.zeros(len(lin.sub.cones)))
-    return lin, step
+def _linearization(problem, here: Trial, diag, delta, exact_norms, multipliers, negligible, bound_set):
+    """The iterate's :func:`.sqp_model.linearize` and ``""``, or ``None`` and why there is none."""
+    try:
+        lin = linearize(problem, here.x, here.f, here.jac, diag, delta, exact_norms, multipliers, negligible,
+                        bound_set=bound_set, values=here.values)
+    except np.linalg.LinAlgError:
+        return None, "rank-deficient Jacobian"
+    if not np.isfinite(lin.expected).all():
+        return None, "non-finite Gauss-Newton step"
+    return lin, ""
+
+
+def _updated_radius(delta: float, ratio: float, step_inf: float) -> float:
+    """The trust-region update of the module docstring (``step_inf``: ``||D g||_inf``)."""
+    if ratio < 0.25:
+        return 0.25 * step_inf
+    if ratio > 0.75 and step_inf >= 0.99 * delta:
+        return delta * 2.0
+    return delta
+
+
+def _outcome(here: Trial, status, detail, iterations, evaluations, stepper, bound_set, mu, delta,
+             tally: Tally) -> Outcome:
+    """The solve's Outcome at the iterate ``here``, with the extras of the module docstring."""
+    extras = {"qp_solver": stepper.name, "kernel": stepper.kernel, "trust_radius": delta,
+              "penalties": {label: float(p) for label, p in zip(bound_set.labels, mu.tolist())},
+              "penalty": float(np.max(mu * bound_set.scales)) if bound_set.m else 0.0, **tally.report()}
+    if detail:
+        extras["detail"] = detail
+    # here.f is the residuals at here.x (the start or an accepted trial): PI for the front door.
+    return Outcome(x=here.x, status=status, iterations=iterations, evaluations=evaluations, extras=extras,
+                   cost=float(here.f @ here.f))
 
 
 class SqpBox(_Sqp):

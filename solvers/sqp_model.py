@@ -5,8 +5,8 @@ residuals, the Jacobian and every Bound of ``problem.bounds`` (the method is des
 docstring of :mod:`.sqp`: which bounds become rows and which cones, the normalised variables,
 the KAPPA relaxation of unreachable bounds, the multiplier shift of equalities, the curvature
 rows). :class:`BoundSet` is what a solve reads of the bounds at every iterate, computed once
-(kinds, sides, scales, labels), :func:`relax` the restoration's relaxation,
-:func:`curvature_rows` the Lagrangian's curvature as least-squares rows. The merit side (the
+(kinds, sides, scales, labels), :func:`relax` the restoration's relaxation; the Lagrangian's
+curvature as least-squares rows is :func:`.sqp_curvature.curvature_rows`. The merit side (the
 model's violations, penalties, trial points, the second-order correction) is in
 :mod:`.sqp_merit`, the 4 x 4 linear algebra in :mod:`.linalg4`.
 """
@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .linalg4 import inv4, qr4
+from .sqp_curvature import curvature_rows, curvature_rows_of  # noqa: F401 (curvature_rows: the model's API)
 from .step_problem import Cone, StepProblem
 
 KAPPA = 0.8           # fraction of the achievable violation reduction a relaxed bound asks for
@@ -72,66 +73,6 @@ def is_singular(q, x) -> bool:
     if callable(singular):
         return bool(singular(x))
     return not np.all(np.isfinite(q.gradient(x)))
-
-
-def curvature_rows(bounds, x, multipliers, use) -> np.ndarray | None:
-    """Rows ``C`` (in the state step g) with ``||C g||^2 = g^T M_+ g / 2``: the Lagrangian's
-    curvature the Gauss-Newton model lacks.
-
-    ``M = sum_i mu_i Hess q_i(x)`` over the bounds ``use`` marks with ``mu_i != 0`` (a user
-    functional without a Hessian is skipped); ``mu_i`` is the signed multiplier of ``L = PI +
-    sum_i mu_i q_i`` (positive at an active upper bound). Only the reduced Hessian ``Z^T M Z``
-    on the null space of those bounds' gradients enters SQP's convergence (a term ``A^T B +
-    B^T A`` with A the gradients changes nothing there), so M is first projected, ``P M P``
-    with ``P = I - A^+ A``, and then its positive-semidefinite part ``M_+`` is kept
-    (eigen-decomposition of the 4 x 4 symmetric matrix, positive eigenvalues only). The
-    projection matters for angles: the Hessian of a course or bearing is indefinite, ``-(r t^T
-    + t r^T) / |u|^2`` in the radial and tangential directions of u, but zero on the tangent
-    space, and its unprojected positive part would stiffen the model along the very direction
-    the bound leaves free (measured: a course equality then crawls, 100 iterations without
-    converging, against 11). A norm's Hessian ``M^T t t^T M / |u|`` is orthogonal to its
-    gradient ``M^T u / |u|`` (``M M^T`` is a multiple of I for every built-in), so it is left
-    whole: for one speed bound ``C = sqrt(mu / 2S) [0, 0, t_x, t_y]``, t the unit tangent of v,
-    and nothing for ``mu < 0`` (a lower bound holding the speed up). ``None`` when ``M_+`` is
-    zero.
-    """
-    terms = [(b, mu) for b, mu, on in zip(bounds, np.asarray(multipliers, dtype=float).tolist(),
-                                          np.asarray(use, dtype=bool).tolist()) if on and mu != 0.0]
-    return _curvature_rows(terms, x)
-
-
-def _curvature_rows(terms, x) -> np.ndarray | None:
-    """:func:`curvature_rows` of the ``(bound, mu)`` pairs with ``mu != 0`` it uses."""
-    if not any(getattr(b.q, "hessian", None) is not None for b, _ in terms):
-        return None
-    if len(terms) == 1 and getattr(terms[0][0].q, "kind", None) == "norm":
-        # Rank one and PSD, orthogonal to the gradient: M_+ is mu Hess |u| for mu > 0, else 0.
-        b, mu = terms[0]
-        if mu < 0.0:
-            return None
-        ux, uy = b.q.affine(x).tolist()
-        length = math.hypot(ux, uy)
-        return (math.sqrt(mu / (2.0 * length)) / length * (np.array([-uy, ux]) @ b.q.matrix))[None, :]
-    total = np.zeros((4, 4))
-    gradients = []
-    for b, mu in terms:
-        gradient = np.asarray(b.q.gradient(x), dtype=float)
-        if np.all(np.isfinite(gradient)):
-            gradients.append(gradient)
-        h = None if getattr(b.q, "hessian", None) is None else np.asarray(b.q.hessian(x), dtype=float)
-        if h is not None and h.shape == (4, 4) and np.all(np.isfinite(h)):
-            total += mu * 0.5 * (h + h.T)
-    if not np.any(total):
-        return None
-    a = np.array(gradients)
-    projector = np.eye(4) - np.linalg.pinv(a) @ a
-    size = float(np.max(np.abs(total)))  # rounding of the projection is relative to M itself
-    total = projector @ total @ projector
-    eigenvalues, vectors = np.linalg.eigh(0.5 * (total + total.T))
-    keep = eigenvalues > 1e-12 * size
-    if not np.any(keep):
-        return None
-    return np.sqrt(0.5 * eigenvalues[keep])[:, None] * vectors[:, keep].T
 
 
 class BoundSet:
@@ -194,6 +135,39 @@ def linearize(problem, x, f, jac, diag, delta, exact_norms: bool, multipliers=No
     m = bs.m
     if values is None:
         values = bs.values(x)
+    gradients, linear_lower, linear_upper, has_gradient = _gradients(bs, x)
+    used = [lo or hi for lo, hi in zip(linear_lower, linear_upper)]
+    curvature = None
+    if bs.curved and m and multipliers is not None and np.asarray(multipliers).any():
+        terms = [(b, mu) for b, mu, on in zip(bs.bounds, np.asarray(multipliers, dtype=float).tolist(), used)
+                 if on and mu != 0.0]
+        if terms:
+            curvature = curvature_rows_of(terms, x)
+    triangle, inverse, res = _reduced(jac, f, curvature, diag)
+    index = [i for i in range(m) if used[i]]
+    lower = [bs.lower[i] - values[i] if linear_lower[i] else -np.inf for i in index]
+    upper = [bs.upper[i] - values[i] if linear_upper[i] else np.inf for i in index]
+    expected, exact = _expected(bs, values, gradients, has_gradient, diag, inverse, res, index, lower, upper)
+    largest = float(np.abs(expected).max())
+    norm = max(min(delta, largest), negligible, 1e-12 * delta)
+    scale = norm / diag
+    # An interior-point backend handles a box 1e7 times its solution badly; capped, the box
+    # still lies far beyond any step the linearization asks for.
+    radius = min(delta / norm, BOX_CAP)
+    kept, sub_rows, sub_lower, sub_upper = _rows_in_reach(gradients, index, lower, upper, scale, radius)
+    cones = tuple(c for c in (_cone(bs.bounds[i], i, x, values[i], scale, radius) for i in range(m) if bs.cone[i])
+                  if c is not None)
+    res = res / norm
+    sub, shift = _subproblem(bs, triangle, inverse, res, radius, kept, sub_rows, sub_lower, sub_upper, cones)
+    return Linearization(sub=sub, scale=scale, norm=norm, values=np.array(values, dtype=float), gradients=gradients,
+                         linear_lower=np.array(linear_lower, dtype=bool), linear_upper=np.array(linear_upper, dtype=bool),
+                         curvature=curvature, shift=shift, plain_res=res, expected=expected, expected_exact=exact)
+
+
+def _gradients(bs: BoundSet, x) -> tuple[np.ndarray, list, list, list]:
+    """Each bound's gradient at ``x`` (a NaN row where it is left out at this iterate), the sides
+    its row carries (``linear_lower``, ``linear_upper``) and whether it has a gradient."""
+    m = bs.m
     gradients = np.full((m, 4), np.nan)
     linear_lower, linear_upper, has_gradient = [False] * m, [False] * m, [False] * m
     for i in range(m):
@@ -211,14 +185,13 @@ def linearize(problem, x, f, jac, diag, delta, exact_norms: bool, multipliers=No
         has_gradient[i] = True
         linear_lower[i] = bs.lower_linear[i]
         linear_upper[i] = bs.upper_linear[i]
-    used = [lo or hi for lo, hi in zip(linear_lower, linear_upper)]
+    return gradients, linear_lower, linear_upper, has_gradient
+
+
+def _reduced(jac, f, curvature, diag) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The least-squares rows (the Jacobian and any curvature rows) in ``u = D g`` reduced by QR:
+    the triangle R, ``R^-1`` and ``Q^T f``; ``LinAlgError`` where R is singular."""
     rows, res = jac, f
-    curvature = None
-    if bs.curved and m and multipliers is not None and np.asarray(multipliers).any():
-        terms = [(b, mu) for b, mu, on in zip(bs.bounds, np.asarray(multipliers, dtype=float).tolist(), used)
-                 if on and mu != 0.0]
-        if terms:
-            curvature = _curvature_rows(terms, x)
     if curvature is not None:
         rows, res = np.vstack([jac, curvature]), np.concatenate([f, np.zeros(curvature.shape[0])])
     # ||A u + f||^2 = ||R u + Q^T f||^2 + const with A = Q R: the subproblem gets the 4 x 4
@@ -229,28 +202,28 @@ def linearize(problem, x, f, jac, diag, delta, exact_norms: bool, multipliers=No
     if 0.0 in triangle.diagonal().tolist():
         raise np.linalg.LinAlgError("rank-deficient Jacobian")
     inverse = inv4(triangle)  # R^-1, reused by the closed-form steps
-    res = q.T @ res
-    index = [i for i in range(m) if used[i]]
-    lower = [bs.lower[i] - values[i] if linear_lower[i] else -np.inf for i in index]
-    upper = [bs.upper[i] - values[i] if linear_upper[i] else np.inf for i in index]
-    # The expected step also meets each cone's linearization (where it has one).
-    cone_lin = [i for i in range(m) if bs.cone[i] and has_gradient[i]]
+    return triangle, inverse, q.T @ res
+
+
+def _expected(bs: BoundSet, values, gradients, has_gradient, diag, inverse, res, index, lower,
+              upper) -> tuple[np.ndarray, bool]:
+    """:func:`expected_step` on the rows of the bounds ``index`` (sides ``lower``, ``upper``) and
+    on each cone's linearization (where it has one), in ``u``."""
+    cone_lin = [i for i in range(bs.m) if bs.cone[i] and has_gradient[i]]
     if len(index) + len(cone_lin) == 1:  # one row: expected_step's closed form reads lower[0], upper[0]
         i = (index + cone_lin)[0]
-        expected, exact = expected_step(inverse, res, (gradients[i] / diag)[None, :],
-                                        lower if index else [-np.inf], upper if index else [bs.upper[i] - values[i]])
-    elif index or cone_lin:
-        expected, exact = expected_step(inverse, res, gradients[index + cone_lin] / diag,
-                                        np.array(lower + [-np.inf] * len(cone_lin)),
-                                        np.array(upper + [bs.upper[i] - values[i] for i in cone_lin]))
-    else:
-        expected, exact = -inverse @ res, True  # the Gauss-Newton step (expected_step without rows)
-    largest = float(np.abs(expected).max())
-    norm = max(min(delta, largest), negligible, 1e-12 * delta)
-    scale = norm / diag
-    # An interior-point backend handles a box 1e7 times its solution badly; capped, the box
-    # still lies far beyond any step the linearization asks for.
-    radius = min(delta / norm, BOX_CAP)
+        return expected_step(inverse, res, (gradients[i] / diag)[None, :],
+                             lower if index else [-np.inf], upper if index else [bs.upper[i] - values[i]])
+    if index or cone_lin:
+        return expected_step(inverse, res, gradients[index + cone_lin] / diag,
+                             np.array(lower + [-np.inf] * len(cone_lin)),
+                             np.array(upper + [bs.upper[i] - values[i] for i in cone_lin]))
+    return -inverse @ res, True  # the Gauss-Newton step (expected_step without rows)
+
+
+def _rows_in_reach(gradients, index, lower, upper, scale, radius) -> tuple[list, list, list, list]:
+    """The rows in ``w`` of the bounds ``index`` and their sides: relaxed (KAPPA) where no step in
+    the box meets a side, left out where no step in the box reaches the bound."""
     kept, sub_rows, sub_lower, sub_upper = [], [], [], []
     for i, lo, hi in zip(index, lower, upper):
         row = gradients[i] * scale
@@ -269,23 +242,24 @@ def linearize(problem, x, f, jac, diag, delta, exact_norms: bool, multipliers=No
         sub_rows.append(row)
         sub_lower.append(lo)
         sub_upper.append(hi)
-    cones = tuple(c for c in (_cone(bs.bounds[i], i, x, values[i], scale, radius) for i in range(m) if bs.cone[i])
-                  if c is not None)
-    res = res / norm
+    return kept, sub_rows, sub_lower, sub_upper
+
+
+def _subproblem(bs: BoundSet, triangle, inverse, res, radius, kept, rows, lower, upper,
+                cones) -> tuple[StepProblem, np.ndarray]:
+    """The StepProblem of the kept rows and the cones, its residual shifted on the equalities
+    (:func:`_shift_equalities`), and each row's shift."""
     if kept:
-        sub_rows = np.array(sub_rows).reshape(-1, 4)
-        sub_lower, sub_upper = np.array(sub_lower, dtype=float), np.array(sub_upper, dtype=float)
-        shifted, shift = _shift_equalities(triangle, inverse, res, sub_rows, sub_lower == sub_upper)
-        sub_scales = np.array([bs.scale[i] for i in kept], dtype=float)
+        rows = np.array(rows).reshape(-1, 4)
+        lower, upper = np.array(lower, dtype=float), np.array(upper, dtype=float)
+        shifted, shift = _shift_equalities(triangle, inverse, res, rows, lower == upper)
+        scales = np.array([bs.scale[i] for i in kept], dtype=float)
     else:
-        sub_rows, sub_lower, sub_upper, sub_scales = _NO_ROWS, _NONE, _NONE, _NONE
+        rows, lower, upper, scales = _NO_ROWS, _NONE, _NONE, _NONE
         shifted, shift = res, _NONE
-    sub = StepProblem.trusted(jac=triangle, res=shifted, radius=radius, rows=sub_rows, lower=sub_lower,
-                              upper=sub_upper, scales=sub_scales, index=tuple(kept),
-                              labels=tuple(bs.labels[i] for i in kept), cones=cones)
-    return Linearization(sub=sub, scale=scale, norm=norm, values=np.array(values, dtype=float), gradients=gradients,
-                         linear_lower=np.array(linear_lower, dtype=bool), linear_upper=np.array(linear_upper, dtype=bool),
-                         curvature=curvature, shift=shift, plain_res=res, expected=expected, expected_exact=exact)
+    sub = StepProblem.trusted(jac=triangle, res=shifted, radius=radius, rows=rows, lower=lower, upper=upper,
+                              scales=scales, index=tuple(kept), labels=tuple(bs.labels[i] for i in kept), cones=cones)
+    return sub, shift
 
 
 def _cone(bound, i, x, value, scale, radius) -> Cone | None:
