@@ -29,7 +29,9 @@ PROGRAMMING_ERRORS: tuple[type[BaseException], ...] = (NotImplementedError, Recu
 
 
 class CompiledPathWarning(RuntimeWarning):
-    """A compiled implementation was selected and failed, and the interpreted one ran instead.
+    """A compiled implementation was selected and failed, and the interpreted one ran instead:
+    today only ipopt's evaluations compiled to C (``CTMA_IPOPT_COMPILE=1``); gauss-newton has one
+    loop and no fallback.
 
     The Result records which ran (``extras["kernel"]``). The test suite turns this warning into
     an error (``filterwarnings`` in ``pyproject.toml``), so that no test compares the
