@@ -42,7 +42,7 @@ from .lapack import geqrf
 from .tolerances import ON_BOUND_RTOL, RANK_RTOL_FACTOR
 
 __all__ = ["RankTest", "active_gradients", "rank_deficient", "rank_test", "rank_threshold", "scaled_pivot",
-           "smallest_pivot", "threshold"]
+           "threshold"]
 
 EPS = float(np.finfo(float).eps)
 
@@ -143,9 +143,3 @@ def rank_deficient(problem, x) -> bool:
     (:func:`rank_test`); False where the test cannot be judged (non-finite x or J(x))."""
     test = rank_test(problem, x)
     return test is not None and test.deficient
-
-
-def smallest_pivot(problem, x) -> float:
-    """The smallest scaled ``|R_jj|`` at x (NaN where the test cannot be judged)."""
-    test = rank_test(problem, x)
-    return math.nan if test is None else test.pivot

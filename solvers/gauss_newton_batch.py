@@ -16,6 +16,8 @@ bounds and scale. A user-written functional (kind ``user``, anything but a built
 
 from __future__ import annotations
 
+from contextlib import nullcontext
+
 import numpy as np
 
 from constrained_tma import residual_kernel
@@ -75,7 +77,8 @@ def pack(problems, token: int = 0):
 
 def run(problems, x0, options) -> list[Outcome]:
     """The Outcome of each problem (same :func:`stack_key`) from its start (x0: (B, 4))."""
-    with user_functionals(problems) as token:
+    callbacks = any(_kind(bound) == "user" for bound in problems[0].bounds)
+    with user_functionals(problems) if callbacks else nullcontext(0) as token:
         data, constraints = pack(problems, token)
         x, counts, lam, lam0, values, f = solve_stack(np.asarray(x0, dtype=float), data, constraints, options,
                                                       interpreted=options["kernel"] == "python")

@@ -229,12 +229,12 @@ def test_least_violation_of_an_infeasible_cone_step():
 
 
 # -- the step solvers' data, built without per-step wrappers ------------------------------------
-def loop_subproblems(solver: str) -> list:
-    """The subproblems the SQP loop hands its step solver on fig6 (speed equality and bound, a
-    course arc with a range bound and the known side: rows of both kinds, cones for sqp-soc)."""
+def loop_subproblems() -> list:
+    """The subproblems sqp-soc's loop hands its cone step on fig6 (speed equality and bound, a
+    course arc with a range bound and the known side: rows of both kinds, and cones)."""
     from constrained_tma import Constraint, course, range_at
 
-    stepper = qp_steps.BoxQpStep if solver == "sqp-box" else cone_step.ConeStep
+    stepper = cone_step.ConeStep
     captured, original = [], stepper.solve
 
     def capture(self, sub):
@@ -248,7 +248,7 @@ def loop_subproblems(solver: str) -> list:
             mixed = case.problem.with_constraints(Constraint(course(), 40.0, 50.0),
                                                   Constraint(range_at(0.0), None, 79.0)).with_known_side()
             for problem in (case.modes["equality"], case.modes["inequality"], mixed):
-                ctma.solve(problem, solver)
+                ctma.solve(problem, "sqp-soc")
     return captured
 
 
@@ -281,7 +281,7 @@ def test_native_cone_data_is_the_stacked_blocks(subproblems):
     from scipy import sparse
 
     stepper = cone_step.ConeStep("native")
-    subs = loop_subproblems("sqp-soc") + list(subproblems.values()) + [mixed_rows_subproblem()]
+    subs = loop_subproblems() + list(subproblems.values()) + [mixed_rows_subproblem()]
     assert any(s.cones for s in subs)
     for sub in subs:
         matrix, rhs, kinds, rows, zero_size, nonneg_size = stepper.native_data(sub)
