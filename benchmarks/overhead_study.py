@@ -111,18 +111,17 @@ def problems(sets, runs: int):
 
 
 # --ablate: scipy-slsqp with one change undone each (the same numbers; what each change buys).
-ABLATIONS = ("slsqp:NumericRows", "slsqp:solve_triangular")
+ABLATIONS = ("slsqp:solve_triangular",)
 
 
 def ablated(name: str):
-    """scipy-slsqp of this checkout with the change ``name`` undone: bound_forms.NumericRows
-    instead of FastRows, or solve_triangular (with its checks) instead of the direct trtrs."""
+    """scipy-slsqp of this checkout with the change ``name`` undone: solve_triangular (with its
+    checks) instead of the direct trtrs."""
     from scipy.linalg import solve_triangular
 
     from constrained_tma.solvers.scipy_ import slsqp as module
 
     patches = {
-        "slsqp:NumericRows": {"FastRows": lambda rows: rows},
         "slsqp:solve_triangular": {"solve_upper": lambda upper, rhs, trans=0, finite=False:
                                    solve_triangular(upper, rhs, trans=trans)},
     }[name]

@@ -88,27 +88,38 @@ def test_modes_share_one_realization():
 
 def numpy_residuals_and_jacobian(problem, x):
     """Eqs. (4.3) and (A.2)-(A.5) as NumPy array expressions (what Problem computed before its
-    compiled kernel): the reference the kernel must equal bit for bit."""
+    compiled kernel): the residuals the kernel must equal bit for bit, the Jacobian to round-off,
+    with the bound of each entry: ``|rho_j| + |rho_{j+1}|`` over ``c sigma`` (times |t| for the
+    velocity columns), the size whose rounding the kernel's reciprocals change."""
     positions = x[None, :2] + problem.times[:, None] * x[None, 2:]
     offsets = positions[:, None, :] - problem.sensors
     dist = np.sqrt(offsets[..., 0] * offsets[..., 0] + offsets[..., 1] * offsets[..., 1])
     with np.errstate(invalid="ignore", divide="ignore"):
         rho = offsets / dist[..., None]
     f = ((problem.delays - np.diff(dist, axis=1) / problem.sound_speed) / problem.sigma).ravel()
-    d_r = (rho[:, :-1] - rho[:, 1:]) / (problem.sound_speed * problem.sigma)
-    return f, np.concatenate([d_r, d_r * problem.times[:, None, None]], axis=2).reshape(-1, 4)
+    weight = problem.sound_speed * problem.sigma
+    d_r = (rho[:, :-1] - rho[:, 1:]) / weight
+    size = (np.abs(rho[:, :-1]) + np.abs(rho[:, 1:])) / weight
+    times = problem.times[:, None, None]
+    return (f, np.concatenate([d_r, d_r * times], axis=2).reshape(-1, 4),
+            np.concatenate([size, size * np.abs(times)], axis=2).reshape(-1, 4))
 
 
 @pytest.mark.parametrize("name", list(STRAIGHT))
-def test_compiled_residuals_equal_the_array_expressions_bit_for_bit(name):
+def test_compiled_residuals_equal_the_array_expressions(name):
+    # The residuals bit for bit; each Jacobian entry within a few roundings of its size: the
+    # reciprocals cost two roundings where a division has one, on rho, on the difference and
+    # on 1 / (c sigma); 8 eps of the size bounds them with room.
     problem = figure_scenario("rotation", 0.005).realize(frequency=0.9).problem if name == "paper-fig3" \
         else straight_scenario(name).realize().problem
     rng = np.random.default_rng(11)
+    eps = np.finfo(float).eps
     for _ in range(5):
         x = problem.x0 + rng.normal(size=4) * np.array([5.0, 5.0, 0.01, 0.01])
-        f, jac = numpy_residuals_and_jacobian(problem, x)
+        f, jac, size = numpy_residuals_and_jacobian(problem, x)
         got_f, got_jac = problem.residuals_and_jacobian(x)
-        assert np.array_equal(got_f, f) and np.array_equal(got_jac, jac)
+        assert np.array_equal(got_f, f)
+        assert np.all(np.abs(got_jac - jac) <= 8 * eps * size)
         assert np.array_equal(problem.residuals(x), f)
         assert problem.cost(x) == float(f @ f)
 

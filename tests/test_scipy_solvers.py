@@ -130,9 +130,14 @@ def test_bad_options_raise(fig6, solver, options):
 @pytest.mark.parametrize("solver, mode", [("scipy-lsq", "unconstrained"), ("scipy-slsqp", "unconstrained"),
                                           ("scipy-slsqp", "equality")])
 def test_counts(fig6, solver, mode):
+    # scipy-lsq's iterations are Jacobian evaluations, each at an evaluated point: at most nfev.
+    # SLSQP's nit may exceed its nfev (a step that returns to a point already evaluated is not
+    # evaluated again by SciPy's memoization), so only both counts are checked there.
     res = ctma.solve(fig6.modes[mode], solver)
     assert res.success, res.message
-    assert res.evaluations >= res.iterations > 1
+    assert res.iterations > 1 and res.evaluations > 1
+    if solver == "scipy-lsq":
+        assert res.evaluations >= res.iterations
 
 
 @pytest.mark.parametrize("solver, mode", [("scipy-lsq", "unconstrained"), ("scipy-slsqp", "equality")])
@@ -349,11 +354,12 @@ def test_rows_match_the_functional_values():
 
     problem = ctma.load_scenario("fig6").realize(frequency=1.0).problem.with_constraints(*ROW_CONSTRAINTS)
     rows = forms.NumericRows(problem)
-    assert [forms.form_of(b) for b in problem.bounds] == ["norm", "linear", "wedge", "half-plane", "ray", "arc", "free"]
+    assert [forms.form_of(b).name for b in problem.bounds] == ["norm", "linear", "wedge", "half-plane", "ray", "arc",
+                                                             "free"]
     for x in random_states(problem, 200):
         g, at = rows.values(x), 0
-        for bound, form, matrix, offset, d, _ in rows.items:
-            n = forms.rows_of(form)
+        for bound, form, matrix, offset, d, n in rows.items:
+            form = form.name
             if form == "free":
                 assert n == 0
                 continue
@@ -443,25 +449,6 @@ def test_solve_upper_is_solve_triangular(trans, columns, order):
     with pytest.raises(ValueError) as theirs:
         solve_triangular(upper, bad, trans=trans)
     assert str(ours.value) == str(theirs.value)
-
-
-@pytest.mark.parametrize("constraints", [
-    [Constraint(speed(), 0.01, 0.01)],
-    [Constraint(speed(), 0.005, 0.02), Constraint(offset_at(0.0), 0.0, None, label="known side"),
-     Constraint(range_at(6.0), None, 90.0)],
-    [Constraint(course(), 40.0, 60.0), Constraint(speed(), None, 0.03)],   # an angle: NumericRows itself
-])
-def test_fast_rows_are_numeric_rows(fig6, constraints):
-    from constrained_tma.solvers.bound_forms import NumericRows
-    from constrained_tma.solvers.scipy_.slsqp import FastRows
-
-    problem = fig6.problem.with_constraints(*constraints)
-    rows = NumericRows(problem)
-    fast = FastRows(rows)
-    assert fast.fast == all(c.q.kind in ("norm", "linear") for c in constraints)
-    for x in (problem.x0, fig6.truth, fig6.truth + np.array([1.0, -2.0, 1e-3, 2e-3])):
-        assert np.array_equal(fast.values(x), rows.values(x))
-        assert np.array_equal(fast.jacobian(x), rows.jacobian(x))
 
 
 def test_slsqp_reported_cost_is_the_problems_cost_at_x():

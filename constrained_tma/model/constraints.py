@@ -1,8 +1,10 @@
 """General bounds of eq. (4.8): functionals ``q(x)`` and constraints ``lo <= q(x) <= hi``.
 
 The paper bounds a vector of functionals of the state ``x = [r_x(0), r_y(0), v_x, v_y]``;
-speed is the one its figures use. Every built-in functional is one of three kinds, each a
-function of an affine map ``u = M x - c`` of the state (M is 2 x 4, or 1 x 4 for a linear one):
+speed is the one its figures use. Every built-in functional is one of three *kinds*, each a
+function of an affine map ``u = M x - c`` of the state (M is 2 x 4, or 1 x 4 for a linear one);
+a kind owns, in one module, everything solvers need of it (:mod:`constrained_tma.model.functionals`,
+and ``docs/constraints.md`` for writing a new one):
 
 ============  =============================================  ===================  ==============
 functional    value                                          ``M``                ``c``
@@ -59,56 +61,68 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .functionals import BoundFunctional
+from .functionals import ANGLE, LINEAR, NORM, USER, BoundFunctional, Kind
 from .geometry import array_frame
 
 __all__ = [
     "Bound", "BoundFunctional", "Constraint", "Functional", "UserFunctional",
-    "bearing_at", "course", "offset_at", "range_at", "speed",
+    "axis_offset", "bearing_at", "course", "offset_at", "range_at", "relative_position", "speed", "velocity",
 ]
 
 
 # -- unbound functionals: what users write --------------------------------------------------------
+def velocity(problem, k) -> tuple[np.ndarray, np.ndarray]:
+    """``u = v``: ``M = [0 I]``, ``c = 0`` (speed, course)."""
+    return np.hstack([np.zeros((2, 2)), np.eye(2)]), np.zeros(2)
+
+
+def relative_position(problem, k) -> tuple[np.ndarray, np.ndarray]:
+    """``u = r(t_k) - a_2(t_k)``: ``M = [I t_k I]``, ``c = a_2(t_k)`` (range, bearing)."""
+    position = np.hstack([np.eye(2), float(problem.times[k]) * np.eye(2)])   # r(t) = r(0) + t v
+    return position, problem.sensors[k][1].copy()
+
+
+def axis_offset(problem, k) -> tuple[np.ndarray, np.ndarray]:
+    """``u = n . (r(t_k) - m(t_k))``: ``M = n^T [I t_k I]``, ``c = n . m`` (offset)."""
+    sensors = problem.sensors[k]
+    _, _, normal, _ = array_frame(sensors)
+    position = np.hstack([np.eye(2), float(problem.times[k]) * np.eye(2)])
+    midpoint = 0.5 * (sensors[0] + sensors[2])
+    return (normal @ position)[None, :], np.array([float(normal @ midpoint)])
+
+
 @dataclass(frozen=True)
 class Functional:
-    """A built-in functional before it is bound to a Problem (:func:`speed`, :func:`range_at`...).
-
-    ``time`` is the sample time (s) of the time-dependent ones (``None`` for speed and course).
+    """A functional before it is bound to a Problem (:func:`speed`, :func:`range_at`...): its kind
+    (:mod:`constrained_tma.model.functionals`) of the affine map ``u = M x - c`` that ``affine(problem,
+    k)`` gives, ``k`` the index of the sample time ``time`` (s; ``None`` for speed and course, and
+    then k is None).
     """
 
     name: str
-    kind: str
+    kind: Kind
     unit: str
     time: float | None = None
     scale_floor: float = 1.0
+    affine: Callable[[Any, int | None], tuple[np.ndarray, np.ndarray]] = field(default=velocity, repr=False)
 
     def __str__(self) -> str:
         return self.name
 
     @property
     def angular(self) -> bool:
-        return self.kind == "angle"
+        return self.kind.angular
 
     def bind(self, problem, center: float = 0.0) -> BoundFunctional:
         """This functional on ``problem``'s assumed array; ``center`` (deg) is an angular
         functional's branch centre. A ``time`` that is not a sample time raises ``ValueError``."""
-        velocity = np.hstack([np.zeros((2, 2)), np.eye(2)])
-        if self.time is None:
-            matrix, offset = velocity, np.zeros(2)
-        else:
+        k = None
+        if self.time is not None:
             try:
                 k = problem.sample_index(self.time)
             except ValueError as exc:
                 raise ValueError(f"{self.name}: {exc}") from None
-            t = float(problem.times[k])
-            position = np.hstack([np.eye(2), t * np.eye(2)])   # r(t) = r(0) + t v
-            sensors = problem.sensors[k]
-            if self.kind == "linear":
-                _, _, normal, _ = array_frame(sensors)
-                midpoint = 0.5 * (sensors[0] + sensors[2])
-                matrix, offset = (normal @ position)[None, :], np.array([float(normal @ midpoint)])
-            else:
-                matrix, offset = position, sensors[1].copy()
+        matrix, offset = (np.array(a, dtype=float) for a in self.affine(problem, k))
         matrix.setflags(write=False)
         offset.setflags(write=False)
         return BoundFunctional(name=self.name, kind=self.kind, matrix=matrix, offset=offset, unit=self.unit,
@@ -123,31 +137,31 @@ def _time(t, name: str) -> float:
 
 def speed() -> Functional:
     """Contact speed ``|v|`` in L/s."""
-    return Functional("speed", "norm", "L/s", scale_floor=1e-12)
+    return Functional("speed", NORM, "L/s", scale_floor=1e-12)
 
 
 def course() -> Functional:
     """Contact course in degrees clockwise from north."""
-    return Functional("course", "angle", "deg")
+    return Functional("course", ANGLE, "deg")
 
 
 def range_at(t: float = 0.0) -> Functional:
     """Distance (L) of the contact ``r(t)`` from the middle sensor's assumed position at sample time t (s)."""
     t = _time(t, "range_at")
-    return Functional(f"range_at({t:g})", "norm", "L", time=t)
+    return Functional(f"range_at({t:g})", NORM, "L", time=t, affine=relative_position)
 
 
 def bearing_at(t: float = 0.0) -> Functional:
     """True bearing (deg) of ``r(t)`` from the middle sensor's assumed position at sample time t (s)."""
     t = _time(t, "bearing_at")
-    return Functional(f"bearing_at({t:g})", "angle", "deg", time=t)
+    return Functional(f"bearing_at({t:g})", ANGLE, "deg", time=t, affine=relative_position)
 
 
 def offset_at(t: float = 0.0) -> Functional:
     """Signed distance (L) of ``r(t)`` from the assumed array axis at t (through sensors 1 and 3),
     positive to starboard of the observer's heading."""
     t = _time(t, "offset_at")
-    return Functional(f"offset_at({t:g})", "linear", "L", time=t)
+    return Functional(f"offset_at({t:g})", LINEAR, "L", time=t, affine=axis_offset)
 
 
 @dataclass(frozen=True, eq=False)
@@ -164,7 +178,7 @@ class UserFunctional:
     hessian: Callable[[np.ndarray], np.ndarray] | None = None
     unit: str = ""
     scale: float = 1.0
-    kind: str = field(default="user", init=False)
+    kind: Kind = field(default=USER, init=False)
 
     angular = False
 

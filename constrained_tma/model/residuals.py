@@ -1,17 +1,21 @@
-"""The residuals and Jacobian of eqs. (4.3) and (A.2)-(A.5), compiled (numba), bit for bit NumPy's.
+"""The residuals and Jacobian of eqs. (4.3) and (A.2)-(A.5), compiled (numba): the one residual
+evaluation of every solver but ipopt (which has its own CasADi expressions).
 
-``Problem.residuals`` and ``Problem.residuals_and_jacobian`` are the inner loop of every solver
-but ipopt (which has its own CasADi expressions). Written as NumPy array expressions they cost
-about 15 and 25 us per call at N = 100, nearly all of it the overhead of a dozen small array
-operations; this kernel computes them sample by sample in one pass, in about 1-2 us.
+``Problem.residuals``, ``Problem.residuals_and_jacobian`` and the Gauss-Newton loop
+(:mod:`constrained_tma.solvers.gauss_newton.kernels`) all call these kernels. Written as NumPy
+array expressions they cost about 15 and 25 us per call at N = 100, nearly all of it the overhead
+of a dozen small array operations; the kernels compute them sample by sample in one pass, in
+about 1-2 us.
 
-The numbers are NumPy's bit for bit: each entry is the same sequence of IEEE operations in the
-same order as the array expressions (``measurement.delays``: ranges ``sqrt(dx dx + dy dy)`` from
-``r(t_k) = r(0) + v t_k``, their differences over c, the residual over sigma; the Jacobian's
-``(rho_j - rho_{j+1}) / (c sigma)`` and its product with t_k), and numba compiles without
-``fastmath``: no fused multiply-adds, nothing reordered. ``tests/test_problem.py`` checks it
-against the array expressions. Division follows IEEE (``error_model="numpy"``): a contact on a
-sensor gives NaN, which the solvers catch, as before.
+The residuals are NumPy's bit for bit: each is the same sequence of IEEE operations in the same
+order as the array expressions (``measurement.delays``: ranges ``sqrt(dx dx + dy dy)`` from
+``r(t_k) = r(0) + v t_k``, their differences over c, the residual over sigma;
+:func:`_delay_residuals`, the one formula), and numba compiles without ``fastmath``: no fused
+multiply-adds, nothing reordered. The Jacobian's ``(rho_j - rho_{j+1}) / (c sigma)`` and its
+product with t_k multiply by reciprocals (three divisions a sample instead of fourteen): the
+array expressions' numbers to round-off. ``tests/test_problem.py`` checks both against the array
+expressions. Division follows IEEE (``error_model="numpy"``): a contact on a sensor gives NaN,
+which the solvers catch.
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ import numpy as np
 
 from ..numerics.jit import JIT, njit
 
-__all__ = ["residuals", "residuals_and_jacobian", "sample_ranges", "warm_up"]
+__all__ = ["fill_residuals", "fill_residuals_and_jacobian", "residuals", "residuals_and_jacobian", "sample_ranges",
+           "warm_up"]
 
 
 @njit(**JIT)
@@ -41,27 +46,39 @@ def sample_ranges(k, x, times, sensors):  # pragma: no cover - compiled
     return dx0, dy0, dx1, dy1, dx2, dy2, d0, d1, d2
 
 
+@njit(inline="always", **JIT)
+def _delay_residuals(k, delays, d0, d1, d2, c, sigma):  # pragma: no cover - compiled
+    """Sample k's two residuals ``(tau - tau_model) / sigma``, as ``measurement.delays`` and the
+    array expressions compute them: the one formula of every residual evaluation."""
+    return (delays[k, 0] - (d1 - d0) / c) / sigma, (delays[k, 1] - (d2 - d1) / c) / sigma
+
+
 @njit(**JIT)
 def fill_residuals(x, times, delays, sensors, c, sigma, f):  # pragma: no cover - compiled
     """``Problem.residuals(x)`` into f (2N,)."""
     for k in range(times.shape[0]):
         d0, d1, d2 = sample_ranges(k, x, times, sensors)[6:]
-        f[2 * k] = (delays[k, 0] - (d1 - d0) / c) / sigma
-        f[2 * k + 1] = (delays[k, 1] - (d2 - d1) / c) / sigma
+        f[2 * k], f[2 * k + 1] = _delay_residuals(k, delays, d0, d1, d2, c, sigma)
 
 
 @njit(**JIT)
-def _fill_both(x, times, delays, sensors, c, sigma, f, jac):  # pragma: no cover - compiled
-    weight = c * sigma
+def fill_residuals_and_jacobian(x, times, delays, sensors, c, sigma, fj):  # pragma: no cover - compiled
+    """The residuals and their Jacobian into fj (2N, 5): row r is ``[J_r | f_r]``, the layout the
+    Gauss-Newton loop factors. The residuals are :func:`fill_residuals`' bit for bit; the
+    Jacobian's ``(rho_j - rho_{j+1}) / (c sigma)`` is computed with three divisions per sample
+    (the reciprocals of the ranges and of ``c sigma``) instead of fourteen: the array
+    expressions' numbers to round-off."""
+    inv_w = 1.0 / (c * sigma)
     for k in range(times.shape[0]):
+        t = times[k]
         dx0, dy0, dx1, dy1, dx2, dy2, d0, d1, d2 = sample_ranges(k, x, times, sensors)
-        t, r = times[k], 2 * k
-        f[r] = (delays[k, 0] - (d1 - d0) / c) / sigma
-        f[r + 1] = (delays[k, 1] - (d2 - d1) / c) / sigma
-        a, b = (dx0 / d0 - dx1 / d1) / weight, (dy0 / d0 - dy1 / d1) / weight
-        jac[r, 0], jac[r, 1], jac[r, 2], jac[r, 3] = a, b, a * t, b * t
-        a, b = (dx1 / d1 - dx2 / d2) / weight, (dy1 / d1 - dy2 / d2) / weight
-        jac[r + 1, 0], jac[r + 1, 1], jac[r + 1, 2], jac[r + 1, 3] = a, b, a * t, b * t
+        i0, i1, i2 = 1.0 / d0, 1.0 / d1, 1.0 / d2    # rho = offset / range: unit vectors toward the contact
+        r = 2 * k
+        a, b = (dx0 * i0 - dx1 * i1) * inv_w, (dy0 * i0 - dy1 * i1) * inv_w
+        fj[r, 0], fj[r, 1], fj[r, 2], fj[r, 3] = a, b, a * t, b * t
+        a, b = (dx1 * i1 - dx2 * i2) * inv_w, (dy1 * i1 - dy2 * i2) * inv_w
+        fj[r + 1, 0], fj[r + 1, 1], fj[r + 1, 2], fj[r + 1, 3] = a, b, a * t, b * t
+        fj[r, 4], fj[r + 1, 4] = _delay_residuals(k, delays, d0, d1, d2, c, sigma)
 
 
 def _state(x) -> np.ndarray:
@@ -80,12 +97,11 @@ def residuals(problem, x) -> np.ndarray:
 
 
 def residuals_and_jacobian(problem, x) -> tuple[np.ndarray, np.ndarray]:
-    """``Problem.residuals_and_jacobian``: (2N,) and (2N, 4)."""
-    n = problem.times.size
-    f, jac = np.empty(2 * n), np.empty((2 * n, 4))
-    _fill_both(_state(x), problem.times, problem.delays, problem.sensors, problem.sound_speed, problem.sigma,
-               f, jac)
-    return f, jac
+    """``Problem.residuals_and_jacobian``: (2N,) and (2N, 4), from :func:`fill_residuals_and_jacobian`."""
+    fj = np.empty((2 * problem.times.size, 5))
+    fill_residuals_and_jacobian(_state(x), problem.times, problem.delays, problem.sensors, problem.sound_speed,
+                                problem.sigma, fj)
+    return np.ascontiguousarray(fj[:, 4]), np.ascontiguousarray(fj[:, :4])
 
 
 def warm_up() -> None:
@@ -97,6 +113,5 @@ def warm_up() -> None:
     for a in (times, delays, sensors):
         a.setflags(write=False)
     x = np.array([5.0, 5.0, 0.1, 0.1])
-    f, jac = np.empty(2 * samples), np.empty((2 * samples, 4))
-    fill_residuals(x, times, delays, sensors, 1.0, 1.0, f)
-    _fill_both(x, times, delays, sensors, 1.0, 1.0, f, jac)
+    fill_residuals(x, times, delays, sensors, 1.0, 1.0, np.empty(2 * samples))
+    fill_residuals_and_jacobian(x, times, delays, sensors, 1.0, 1.0, np.empty((2 * samples, 5)))

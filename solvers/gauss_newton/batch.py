@@ -8,10 +8,11 @@ problem's Result does not depend on what it is stacked with: ``solve_batch`` equ
 bit for bit.
 
 A stack is held as arrays (:func:`pack`): times (B, N), delays (B, N, 2), the assumed sensors
-(B, N, 3, 2), c, sigma and c sigma (B,); per constraint its kind, and (B, m, ...) stacks of
+(B, N, 3, 2), c and sigma (B,); per constraint its kind, and (B, m, ...) stacks of
 ``M`` (padded to 2 x 4 for ``linear``), ``c``, the angle's centre with its cosine and sine, the
-bounds and scale. A user-written functional (kind ``user``, anything but a built-in
-``BoundFunctional``) has no arrays: the loop calls back into its Python callables.
+bounds and scale. Any other functional (kind ``user``: a user-written one, a kind without a
+compiled kernel, a subclass of ``BoundFunctional``) has no arrays: the loop calls back into its
+Python methods, and the Result's ``extras["callbacks"]`` names those constraints.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from constrained_tma.model.result import Status
 from constrained_tma.numerics.tolerances import ON_BOUND_RTOL
 
 from ..base import Outcome
-from .kernels import KINDS, user_functionals
+from .kernels import BUILT_IN, KINDS, USER, user_functionals
 from .loop import COUNTS, DETAIL, STATUS, solve_stack
 
 __all__ = ["pack", "run", "stack_key"]
@@ -34,18 +35,26 @@ __all__ = ["pack", "run", "stack_key"]
 _STATUS = tuple(Status[name] for name in STATUS)
 
 
-def _kind(bound) -> str:
-    """The functional's kind for the loop: a built-in one's, else ``user`` (a subclass of
-    BoundFunctional may compute its own value and gradient: its callables are called)."""
+def _code(bound) -> int:
+    """The functional's kind for the loop (an index into ``KINDS``): a built-in kind's, which has
+    compiled kernels, else ``USER``, called back (a subclass of BoundFunctional may compute its
+    own value and gradient, and a new kind has no kernel in the loop: their Python methods are
+    called)."""
     q = bound.q
-    return q.kind if type(q) is BoundFunctional and q.kind in KINDS[:3] else "user"
+    built_in = type(q) is BoundFunctional and any(q.kind is kind for kind in BUILT_IN)
+    return q.kind.code if built_in else USER
+
+
+def callbacks(problem) -> list[str]:
+    """The labels of the constraints the compiled loop evaluates by calling back into Python."""
+    return [bound.label for bound in problem.bounds if _code(bound) == USER]
 
 
 def stack_key(problem):
     """``(N, kinds)``: problems with equal keys can share a stack; ``None`` for a Problem with a
     user-written functional, which ``solve_batch`` solves on its own (through ``solve``, so that
     an exception of its callables fails its Result alone)."""
-    kinds = tuple(_kind(bound) for bound in problem.bounds)
+    kinds = tuple(KINDS[_code(bound)] for bound in problem.bounds)
     return None if "user" in kinds else (problem.samples, kinds)
 
 
@@ -56,28 +65,26 @@ def pack(problems, token: int = 0):
     sigma = np.array([p.sigma for p in problems], dtype=float)
     sound_speed = np.array([p.sound_speed for p in problems], dtype=float)
     data = (np.stack([p.times for p in problems]), np.stack([p.delays for p in problems]),
-            np.stack([p.sensors for p in problems]), sound_speed, sigma, sound_speed * sigma)
-    kinds = np.array([KINDS.index(_kind(b)) for b in problems[0].bounds], dtype=np.int64)
+            np.stack([p.sensors for p in problems]), sound_speed, sigma)
+    kinds = np.array([_code(b) for b in problems[0].bounds], dtype=np.int64)
     matrix, offset = np.zeros((size, m, 2, 4)), np.zeros((size, m, 2))
-    center, lower, upper, scale = (np.zeros((size, m)) for _ in range(4))
+    center, cos_c, sin_c, lower, upper, scale = (np.zeros((size, m)) for _ in range(6))
     for p, problem in enumerate(problems):
         for i, bound in enumerate(problem.bounds):
             lower[p, i], upper[p, i], scale[p, i] = bound.lower, bound.upper, bound.scale
-            if KINDS[kinds[i]] == "user":
+            if kinds[i] == USER:
                 continue
             q = bound.q
             rows = np.asarray(q.matrix, dtype=float)
             matrix[p, i, :rows.shape[0]] = rows
             offset[p, i, :rows.shape[0]] = np.asarray(q.offset, dtype=float)
-            center[p, i] = q.center
-    radians = np.radians(center)
-    return data, (kinds, matrix, offset, center, np.cos(radians), np.sin(radians), lower, upper, scale,
-                  lower == upper, np.int64(token))
+            center[p, i], cos_c[p, i], sin_c[p, i] = q.center, q.cos_center, q.sin_center
+    return data, (kinds, matrix, offset, center, cos_c, sin_c, lower, upper, scale, lower == upper, np.int64(token))
 
 
 def run(problems, x0, options) -> list[Outcome]:
     """The Outcome of each problem (same :func:`stack_key`) from its start (x0: (B, 4))."""
-    callbacks = any(_kind(bound) == "user" for bound in problems[0].bounds)
+    callbacks = any(_code(bound) == USER for bound in problems[0].bounds)
     with user_functionals(problems) if callbacks else nullcontext(0) as token:
         data, constraints = pack(problems, token)
         x, counts, lam, lam0, values, f = solve_stack(np.asarray(x0, dtype=float), data, constraints, options,
@@ -99,7 +106,8 @@ def _outcome(problem, x, counts, lam, lam0, on_bound, cost, options) -> Outcome:
     extras = {"kernel": options["kernel"], "lambda": max([0.0, *lam]), "lambdas": dict(zip(labels, lam)),
               "lambda_initial": dict(zip(labels, lam0)), "halvings": count["halvings"], "active": active,
               "bound_active": bool(active), "curvature_rows": count["curvature_rows"],
-              "corrections": count["corrections"], "feasibility_step": bool(count["feasibility_step"])}
+              "corrections": count["corrections"], "feasibility_step": bool(count["feasibility_step"]),
+              "callbacks": callbacks(problem)}
     if count["detail"]:
         extras["detail"] = DETAIL[count["detail"]].format(max_halvings=options["max_halvings"])
     return Outcome(x=x.copy(), status=_STATUS[count["status"]], iterations=count["iterations"],
@@ -114,7 +122,7 @@ def warm_up(options) -> None:
     sensors = np.zeros((1, samples, 3, 2))
     sensors[..., 0] = [-1.0, 0.0, 1.0]
     data = (np.arange(samples, dtype=float)[None, :], np.zeros((1, samples, 2)), sensors,
-            np.ones(1), np.ones(1), np.ones(1))
+            np.ones(1), np.ones(1))
     matrix = np.zeros((1, m, 2, 4))
     matrix[0, 0, 0, 2] = matrix[0, 0, 1, 3] = 1.0      # speed
     lower = upper = np.ones((1, m))

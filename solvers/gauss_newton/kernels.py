@@ -2,20 +2,19 @@
 constraint functionals, and a few sums, as numba kernels over preallocated arrays.
 
 Residuals and Jacobian
-    ``Problem.residuals_and_jacobian``'s formulas sample by sample, into one (2N, 5) array
-    ``[J | f]`` (numba compiles without ``fastmath``: no fused multiply-adds, nothing reordered;
-    divisions are multiplications by reciprocals, so the numbers agree with NumPy's to
-    round-off). :func:`numpy_residuals` is ``Problem.residuals`` bit for bit, for the cost that
-    is reported.
+    ``Problem.residuals_and_jacobian``'s kernel (:mod:`constrained_tma.model.residuals`, the one
+    residual evaluation), problem p of a stack, into one (2N, 5) array ``[J | f]``;
+    :func:`numpy_residuals` is ``Problem.residuals``, for the cost that is reported.
 
 Functionals (``kind``: an index into :data:`KINDS`)
-    The built-in ones (:class:`constrained_tma.model.functionals.BoundFunctional`) are computed
-    here: ``u = M x - c`` with M padded to 2 x 4 (a ``linear`` functional's second row is zero);
-    norm ``sqrt(u . u)``, angle ``centre + atan2(...)`` in degrees on the branch at the centre,
-    linear ``u_0``; gradients and Hessians are not finite at a singular point (``u = 0``).
-    A user-written functional (``user``: Python callables) is evaluated by calling back into
-    Python (``numba.objmode``) with the Problem's own Bound, found through a token the loop is
-    given (:func:`user_functionals`); its Hessian is optional.
+    A functional of a built-in planar kind (:class:`constrained_tma.model.functionals.PlanarKind`:
+    norm, angle, linear, indexed by ``kind.code``) is ``phi(u)`` of ``u = M x - c``, M padded to
+    2 x 4 (a ``linear`` functional's second row is zero): ``phi`` and its derivatives in u are
+    the kind's own compiled function (``ATOM`` of its module), the chain rule through M is
+    here. Any other functional (``user``: a user-written one, or a kind without a compiled
+    kernel) is evaluated by calling back into Python (``numba.objmode``) with the Problem's own
+    Bound, found through a token the loop is given (:func:`user_functionals`); its Hessian is
+    optional.
 """
 
 from __future__ import annotations
@@ -27,15 +26,16 @@ from contextlib import contextmanager
 import numpy as np
 from numba import objmode
 
-from constrained_tma.model.residuals import fill_residuals, sample_ranges
+from constrained_tma.model.functionals import angle, linear, norm
+from constrained_tma.model.residuals import fill_residuals, fill_residuals_and_jacobian
 from constrained_tma.numerics.jit import JIT, njit
 
-__all__ = ["KINDS", "column_products", "copy_rows", "cost_and_check", "dot4", "finite", "finite_vector", "numpy_residuals",
-           "q_gradient", "q_hessian", "q_value", "residuals", "user_functionals"]
+__all__ = ["BUILT_IN", "KINDS", "column_products", "copy_rows", "cost_and_check", "dot4", "finite", "finite_vector",
+           "numpy_residuals", "q_gradient", "q_hessian", "q_value", "residuals", "user_functionals"]
 
-KINDS = ("norm", "angle", "linear", "user")
+BUILT_IN = (norm.NORM, angle.ANGLE, linear.LINEAR)   # by their code
+KINDS = (*BUILT_IN, "user")
 NORM, ANGLE, LINEAR, USER = range(4)
-_DEG = 180.0 / math.pi
 # The functionals call back into Python (objmode, which takes the GIL) for a user-written one;
 # numba warns about nogil on such a function, so they are compiled without it (their callers
 # release the GIL as before).
@@ -46,28 +46,15 @@ _CALLBACK = {**JIT, "nogil": False}
 @njit(**JIT)
 def residuals(p, x, data, fj):  # pragma: no cover - compiled
     """Residuals of problem p at x and their Jacobian into fj (2N, 5): row r is ``[J_r | f_r]``
-    (three divisions per sample instead of fourteen, the numbers to round-off)."""
-    times, delays, sensors, c, sigma, weight = data
-    times_p, sensors_p = times[p], sensors[p]
-    inv_c, inv_s, inv_w = 1.0 / c[p], 1.0 / sigma[p], 1.0 / weight[p]
-    for k in range(times.shape[1]):
-        t = times_p[k]
-        dx0, dy0, dx1, dy1, dx2, dy2, d0, d1, d2 = sample_ranges(k, x, times_p, sensors_p)
-        i0, i1, i2 = 1.0 / d0, 1.0 / d1, 1.0 / d2    # rho = offset / range: unit vectors toward the contact
-        r = 2 * k
-        a, b = (dx0 * i0 - dx1 * i1) * inv_w, (dy0 * i0 - dy1 * i1) * inv_w
-        fj[r, 0], fj[r, 1], fj[r, 2], fj[r, 3] = a, b, a * t, b * t
-        fj[r, 4] = (delays[p, k, 0] - (d1 - d0) * inv_c) * inv_s
-        a, b = (dx1 * i1 - dx2 * i2) * inv_w, (dy1 * i1 - dy2 * i2) * inv_w
-        fj[r + 1, 0], fj[r + 1, 1], fj[r + 1, 2], fj[r + 1, 3] = a, b, a * t, b * t
-        fj[r + 1, 4] = (delays[p, k, 1] - (d2 - d1) * inv_c) * inv_s
+    (:func:`constrained_tma.model.residuals.fill_residuals_and_jacobian`)."""
+    times, delays, sensors, c, sigma = data
+    fill_residuals_and_jacobian(x, times[p], delays[p], sensors[p], c[p], sigma[p], fj)
 
 
 @njit(**JIT)
 def numpy_residuals(p, x, data, f):  # pragma: no cover - compiled
-    """``Problem.residuals(x)`` of problem p into f (2N,), bit for bit (its own kernel, with
-    divisions), so that ``f @ f`` is ``problem.cost(x)``."""
-    times, delays, sensors, c, sigma, _ = data
+    """``Problem.residuals(x)`` of problem p into f (2N,), so that ``f @ f`` is ``problem.cost(x)``."""
+    times, delays, sensors, c, sigma = data
     fill_residuals(x, times[p], delays[p], sensors[p], c[p], sigma[p], f)
 
 
@@ -157,9 +144,10 @@ def user_derivative(order, token, p, i, x, out) -> bool:
     it is not finite or (a Hessian) not given."""
     q = _USER_BOUNDS[token][p][i].q
     method = q.gradient if order == 1 else getattr(q, "hessian", None)
-    if method is None:
+    value = None if method is None else method(x)
+    if value is None:
         return False
-    out[...] = np.asarray(method(x), dtype=float)
+    out[...] = np.asarray(value, dtype=float)
     return bool(np.isfinite(out).all())
 
 
@@ -182,6 +170,17 @@ def _user_derivative(order, cons, p, i, x, out):  # pragma: no cover - compiled
     return ok
 
 
+@njit(inline="always", **JIT)
+def _atom(kind, u0, u1, center, cos_c, sin_c):  # pragma: no cover - compiled
+    """The built-in kind's own compiled ``atom`` (its module's ``ATOM``): ``(ok, phi, d0, d1, h00,
+    h01, h11)`` of u."""
+    if kind == NORM:
+        return norm.ATOM(u0, u1, center, cos_c, sin_c)
+    if kind == ANGLE:
+        return angle.ATOM(u0, u1, center, cos_c, sin_c)
+    return linear.ATOM(u0, u1, center, cos_c, sin_c)
+
+
 @njit(**_CALLBACK)
 def q_value(cons, p, i, x):  # pragma: no cover - compiled
     """``q_i(x)`` of problem p."""
@@ -193,36 +192,21 @@ def q_value(cons, p, i, x):  # pragma: no cover - compiled
             out = user_value(token, p, i, x)
         return out
     u0, u1 = _affine(matrix[p, i], offset[p, i], x)
-    if kind == LINEAR:
-        return u0
-    if kind == NORM:
-        return math.sqrt(u0 * u0 + u1 * u1)
-    c, s = cos_c[p, i], sin_c[p, i]
-    return center[p, i] + _DEG * math.atan2(u0 * c - u1 * s, u0 * s + u1 * c)
+    return _atom(kind, u0, u1, center[p, i], cos_c[p, i], sin_c[p, i])[1]
 
 
 @njit(**_CALLBACK)
 def q_gradient(cons, p, i, x, out):  # pragma: no cover - compiled
-    """dq_i/dx into out (4,); False where it is not finite (a singular point)."""
+    """dq_i/dx = ``phi'(u) M`` into out (4,); False where it is not finite (a singular point)."""
     kind, matrix = cons[0][i], cons[1][p, i]
     if kind == USER:
         return _user_derivative(np.int64(1), cons, p, i, x, out)
-    if kind == LINEAR:
-        for j in range(4):
-            out[j] = matrix[0, j]
-        return True
     u0, u1 = _affine(matrix, cons[2][p, i], x)
-    r2 = u0 * u0 + u1 * u1
-    if r2 == 0.0:
+    ok, _, du0, du1, _, _, _ = _atom(kind, u0, u1, 0.0, 1.0, 0.0)
+    if not ok:
         for j in range(4):
             out[j] = math.nan
         return False
-    if kind == NORM:
-        r = math.sqrt(r2)
-        du0, du1 = u0 / r, u1 / r
-    else:       # d atan2(u_x, u_y) = (u_y, -u_x) / |u|^2, in degrees
-        du0, du1 = _DEG * u1 / r2, -_DEG * u0 / r2
-    ok = True
     for j in range(4):
         out[j] = du0 * matrix[0, j] + du1 * matrix[1, j]
         ok = ok and math.isfinite(out[j])
@@ -231,26 +215,14 @@ def q_gradient(cons, p, i, x, out):  # pragma: no cover - compiled
 
 @njit(**_CALLBACK)
 def q_hessian(cons, p, i, x, out):  # pragma: no cover - compiled
-    """d2q_i/dx2 into out (4, 4); False where it is not finite or not given."""
+    """d2q_i/dx2 = ``M^T phi''(u) M`` into out (4, 4); False where it is not finite or not given."""
     kind, matrix = cons[0][i], cons[1][p, i]
     if kind == USER:
         return _user_derivative(np.int64(2), cons, p, i, x, out)
-    if kind == LINEAR:
-        for r in range(4):
-            for c in range(4):
-                out[r, c] = 0.0
-        return True
     a, b = _affine(matrix, cons[2][p, i], x)
-    r2 = a * a + b * b
-    if r2 == 0.0:
+    ok, _, _, _, h00, h01, h11 = _atom(kind, a, b, 0.0, 1.0, 0.0)
+    if not ok:
         return False
-    if kind == NORM:
-        r = math.sqrt(r2)
-        h00, h01, h11 = (1.0 - a * a / r2) / r, -(a * b / r2) / r, (1.0 - b * b / r2) / r
-    else:
-        s = _DEG / (r2 * r2)
-        h00, h01, h11 = -2.0 * a * b * s, (a * a - b * b) * s, 2.0 * a * b * s
-    ok = True
     for r in range(4):
         m0, m1 = matrix[0, r], matrix[1, r]
         for c in range(4):

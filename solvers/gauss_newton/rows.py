@@ -21,14 +21,10 @@ Curvature of the constraints (``curvature``, default on; not in the paper)
     ``sqrt(mu / 2S) [0, 0, t_x, t_y]``, t the unit tangent of the velocity.
 
 Second-order correction (``second_order_correction``, default on; not in the paper)
-    A step along a linearized bound leaves the curved constraint surface: across the tangent
-    of the speed circle the speed rises by ``|dv_t|^2 / 2S``. While slack rows are present,
-    each trial point of the halving is moved back onto the rows' linearized values,
-    ``q_i(trial) -> q_i(x) + grad q_i . (trial - x)``, by the least-norm Newton move
-    ``d = A^T (A A^T)^-1 (target - q(trial))`` with A the gradients at the trial point
-    (Fletcher's second-order correction; :func:`newton_onto`). For a norm functional whose
-    ``M M^T`` is a multiple of the identity (speed, range at a time) one such move is exact:
-    for speed it rescales the velocity, keeping the course.
+    While slack rows are present, each trial point of the halving is moved back onto the rows'
+    linearized values, ``q_i(trial) -> q_i(x) + grad q_i . (trial - x)``, by the least-norm
+    Newton move of :mod:`constrained_tma.solvers.correction` (Fletcher's second-order correction,
+    the one the SQP loops use too; :func:`newton_onto`).
 
 Feasibility step (``feasibility_step``, default on; not in the paper)
     The penalty holds a bound only to ``feas_rtol`` (and lambda's growth is what it costs): on
@@ -52,9 +48,10 @@ import math
 import numpy as np
 
 from constrained_tma.numerics.jit import JIT, njit
-from constrained_tma.numerics.lapack import geqrf, gesv, orgqr, syevd, trtrs
+from constrained_tma.numerics.lapack import geqrf, orgqr, syevd, trtrs
 from constrained_tma.numerics.tolerances import FEASIBLE_STEP_RTOL
 
+from ..correction import newton_move
 from .kernels import column_products, copy_rows, dot4, finite_vector, q_gradient, q_hessian, q_value, residuals
 
 __all__ = ["DEPENDENT_RTOL", "FEASIBILITY_MOVES", "basis_and_multipliers", "constrained_step", "correct",
@@ -204,27 +201,17 @@ def curvature_rows(p, cons, x, fj, rows_data, index, count, grads, values, out):
 
 @njit(**JIT)
 def newton_onto(p, cons, point, index, count, targets):  # pragma: no cover - compiled
-    """Move point (in place) by ``A^T (A A^T)^-1 (targets - q(point))`` over the constraints
-    ``index[:count]``, A their gradients at point; False (point unchanged) when a value or a
-    gradient there is not finite or ``A A^T`` is singular."""
-    rhs, at, gram = np.empty(count), np.empty((count, 4)), np.empty((count, count)).T
+    """Move point (in place) onto ``targets`` of the constraints ``index[:count]`` by the Newton move
+    of :func:`constrained_tma.solvers.correction.newton_move`; False (point unchanged) when a value
+    or a gradient there is not finite or ``A A^T`` is singular."""
+    gaps, at = np.empty(count), np.empty((count, 4))
     for j in range(count):
         i = index[j]
         now = q_value(cons, p, i, point)
         if not q_gradient(cons, p, i, point, at[j]) or not math.isfinite(now):
             return False
-        rhs[j] = targets[j] - now
-    for a in range(count):
-        for b in range(count):
-            gram[a, b] = at[a, 0] * at[b, 0] + at[a, 1] * at[b, 1] + at[a, 2] * at[b, 2] + at[a, 3] * at[b, 3]
-    if gesv(gram, count, rhs) != 0 or not finite_vector(rhs, count):
-        return False    # singular, or overflowed
-    for c in range(4):
-        shift = 0.0
-        for j in range(count):
-            shift += at[j, c] * rhs[j]
-        point[c] += shift
-    return True
+        gaps[j] = targets[j] - now
+    return newton_move(point, at, gaps, count)
 
 
 @njit(**JIT)

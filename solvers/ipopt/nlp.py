@@ -6,8 +6,9 @@ The cost of eq. (4.2) with the residuals of eq. (4.3) (same ordering and assumed
 
 Build once, solve many
     The symbolic NLP (SX, ``expand``) and its IPOPT instance depend only on the number of
-    samples N, on the *form* of every bound in order (norm, linear, wedge, half-plane, ray,
-    arc, free: the constraint kinds and, for an angle, its arc's width class), and on the
+    samples N, on the *form* of every bound in order (its kind's rows, ``kind.form(bound)``:
+    norm, linear, wedge, half-plane, ray, arc, free for the built-in kinds, the angle's by its
+    arc's width class), and on the
     options baked into the instance (``hessian``, ``tol``, ``max_iterations``, and whether it
     stops at the round-off floor: phase two has its own instance of the same NLP); that tuple
     is the cache key. Everything else enters per solve: measured delays, assumed sensor
@@ -137,8 +138,9 @@ def clear_cache() -> None:
         _CACHE.clear()
 
 
-def structure(problem) -> tuple[str, ...]:
-    """The form of every bound, in order: the constraint part of the cache key."""
+def structure(problem) -> tuple:
+    """The form of every bound, in order: the constraint part of the cache key (``None`` for a
+    functional without one, which ``ipopt`` refuses)."""
     return tuple(forms.form_of(b) for b in problem.bounds)
 
 
@@ -164,7 +166,7 @@ def row_limits(problem) -> tuple[np.ndarray, np.ndarray]:
     """``(lbg, ubg)`` of every row, in order."""
     lower, upper = [], []
     for bound, form in zip(problem.bounds, structure(problem)):
-        lo, hi = forms.limits(bound, form)
+        lo, hi = form.limits(bound)
         lower += lo
         upper += hi
     return np.array(lower, dtype=float), np.array(upper, dtype=float)
@@ -185,22 +187,22 @@ def _residuals(z, p, samples: int):
     return ca.vec(ca.horzcat(f1, f2).T)                    # interleave: [f1(t0), f2(t0), f1(t1), ...]
 
 
-def _rows(z, p, samples: int, shape: tuple[str, ...]) -> list:
-    """Symbolic rows of every bound, from its block of p (bound_forms.rows)."""
+def _rows(z, p, samples: int, shape: tuple) -> list:
+    """Symbolic rows of every bound, from its block of p (its form's ``values``, on CasADi symbols)."""
     out, at = [], 9 * samples + 2
     for form in shape:
         data = p[at: at + forms.block_size(form)]
         at += forms.block_size(form)
-        if form == "free":
+        if form.rows == 0:
             continue
         matrix, offset, d = forms.split(form, data)
-        n = forms.u_size(form)
+        n = form.size
         u = ca.reshape(matrix, 4, n).T @ z - offset        # row-major M: columns of the reshape
-        out += forms.rows(form, [u[i] for i in range(n)], [d[i] for i in range(d.shape[0])], ca.atan2)
+        out += form.values([u[i] for i in range(n)], [d[i] for i in range(d.shape[0])], ca)
     return out
 
 
-def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_iterations: int,
+def _build(samples: int, shape: tuple, hessian: str, tol: float, max_iterations: int,
            floor: bool, phase_one: bool) -> ca.Function:
     z = ca.SX.sym("z", 4)
     p = ca.SX.sym("p", 9 * samples + 2 + sum(forms.block_size(f) for f in shape))
@@ -229,14 +231,16 @@ def _build(samples: int, shape: tuple[str, ...], hessian: str, tol: float, max_i
         lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", len(rows))
         jac = ca.jacobian(f, z)
         hess = lam_f * 2.0 * (jac.T @ jac)
-        # Curvature of every row but the arcs': atan2's Hessian is indefinite in u for either
-        # sign of the multiplier, and with it IPOPT ran off to a stationary point at infinity.
-        curved = [i for i, form in enumerate(f for f in shape for _ in range(forms.rows_of(f))) if form != "arc"]
+        # Curvature of every row but those of a form that is not ``curved`` (the arc's: atan2's
+        # Hessian is indefinite in u for either sign of the multiplier, and with it IPOPT ran off
+        # to a stationary point at infinity).
+        curved = [i for i, form in enumerate(f for f in shape for _ in range(f.rows)) if form.curved]
         if curved:
             hess += ca.hessian(ca.dot(lam_g[curved], g[curved]), z)[0]
         options["hess_lag"] = ca.Function("nlp_hess_l", [z, p, lam_f, lam_g], [ca.triu(hess)],
                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    name = "_".join(["ctma_ipopt", str(samples), *(s.replace("-", "") for s in shape), *(["floor"] if floor else []),
+    tags = ("".join(filter(str.isalnum, f.name)) for f in shape)
+    name = "_".join(["ctma_ipopt", str(samples), *tags, *(["floor"] if floor else []),
                      *(["one"] if phase_one else [])])
     solver = ca.nlpsol(name, "ipopt", nlp, options)
     if compile_requested():
@@ -288,7 +292,7 @@ def _compiled(solver: ca.Function, nlp: dict, options: dict) -> ca.Function | No
         return None
 
 
-def _instance(samples: int, shape: tuple[str, ...], options: dict, floor: bool = False,
+def _instance(samples: int, shape: tuple, options: dict, floor: bool = False,
               phase_one: bool = False) -> tuple[ca.Function, threading.Lock, str]:
     """The cached IPOPT instance of this key, its lock and its kernel (``"casadi-c"``: the
     compiled library, ``"casadi-sx"``: CasADi's SX virtual machine); ``floor``: with

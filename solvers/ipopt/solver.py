@@ -14,8 +14,9 @@ solution off the data optimum); a linear one (offset) ``u / s``; an angle (cours
 as the wedge of two linear inequalities in u for an arc up to 180 deg, ``e_lo x u = 0`` and
 ``e_lo . u >= 0`` for an equality, the relative angle ``atan2`` about the arc's centre for a
 wider arc, no row for the full circle. An equality row has ``lbg == ubg``, which IPOPT treats
-as an equality constraint. A user-written functional has no symbolic form:
-:meth:`Ipopt.check` refuses such a Problem.
+as an equality constraint. These are the forms of the functionals' kinds
+(:mod:`constrained_tma.model.functionals`); a functional without one (a user-written one) has
+no symbolic form: :meth:`Ipopt.check` refuses such a Problem.
 
 Singular points
     The norm rows ``|u|^2`` and the wedge and ray rows are smooth everywhere, so the initial
@@ -195,8 +196,7 @@ def multipliers(problem, x, lam_g) -> dict[str, float]:
     rows = forms.NumericRows(problem)
     jac = rows.jacobian(np.asarray(x, dtype=float))
     out, at = {}, 0
-    for bound, form, *_ in rows.items:
-        n = 1 if form == "user" else forms.rows_of(form)
+    for bound, *_, n in rows.items:
         grad_q = np.asarray(bound.q.gradient(x), dtype=float)
         norm2 = float(grad_q @ grad_q)
         if n == 0:
@@ -237,7 +237,7 @@ class Ipopt(Solver):
         if not isinstance(options["phase_one"], bool):
             raise ValueError(f"ipopt: phase_one must be True or False, got {options['phase_one']!r}")
         for bound in problem.bounds:
-            if forms.form_of(bound) == "user":
+            if forms.form_of(bound) is None:
                 raise ValueError(
                     f"ipopt: constraint {bound.label!r} has a user-written functional ({bound.q.name!r}) "
                     "without a symbolic form; ipopt needs the built-in functionals (speed, course, "
@@ -374,11 +374,11 @@ def _phase_one_limits(problem, shape, x0, lbg, ubg) -> tuple[np.ndarray, np.ndar
     apex), whose ``u`` vanishes there; ``None`` when there is none (one solve)."""
     lower, upper, at, changed = lbg.copy(), ubg.copy(), 0, False
     for bound, form in zip(problem.bounds, shape):
-        n = forms.rows_of(form)
+        n = form.rows
         if bound.q.singular(x0):
-            if form == "norm" and np.isfinite(lbg[at]):
+            if form.degenerate == "lower" and np.isfinite(lbg[at]):
                 lower[at], changed = -np.inf, True
-            elif form in ("wedge", "half-plane", "ray"):
+            elif form.degenerate == "all":
                 lower[at: at + n], upper[at: at + n], changed = -np.inf, np.inf, True
         at += n
     return (lower, upper) if changed else None

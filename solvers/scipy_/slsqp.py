@@ -22,7 +22,7 @@ call with its per-call overhead (its ``ScalarFunction`` memoization and constrai
 standardization): the baseline a user runs. (Until issue 18 a copy of ``_minimize_slsqp``'s
 loop drove SciPy's private compiled step; it gave the same iterates and is gone.)
 
-What the whitening, the direct trtrs and :class:`FastRows` buy: the :mod:`.solver` docstring
+What the whitening and the direct trtrs buy: the :mod:`.solver` docstring
 (``python benchmarks/overhead_study.py --ablate``).
 """
 
@@ -70,7 +70,7 @@ class WhitenedProblem:
         if not np.isfinite(upper).all():
             raise ValueError(NOT_FINITE)
         self.problem, self.x0, self.upper = problem, x0, upper
-        self.rows = None if rows is None else FastRows(rows)
+        self.rows = rows
         # Each cache remembers its last z as a list: list equality is the elementwise == of
         # np.array_equal (NaN never equal, as tolist() makes new floats) at 1/20 of its cost.
         self._point_z = self._point_x = None
@@ -137,40 +137,6 @@ class WhitenedProblem:
             self._jac = self.sign[:, None] * jac[self.index]
             self._jac_z = key
         return self._jac
-
-
-class FastRows:
-    """:class:`..bound_forms.NumericRows`' values and Jacobian for bounds that are all norms or
-    linear functionals (speed, range, offset: the figures' modes), with the same numpy
-    operations on the same data (``u = M x - c``, then the row's expression and its gradient
-    ``(dg/du) M``) and none of the generic loop's lists and conversions: the same numbers,
-    0.10 ms a solve less on fig8 with the speed equality (2.68 -> 2.57 ms). Other forms:
-    NumericRows' own methods."""
-
-    def __init__(self, rows):
-        self.lower, self.upper = rows.lower, rows.upper
-        items = rows.items
-        self.fast = bool(items) and all(form in ("norm", "linear") for _, form, *_ in items)
-        if not self.fast:
-            self.values, self.jacobian = rows.values, rows.jacobian
-            return
-        self.items = [(form == "norm", matrix, offset, d[0]) for _, form, matrix, offset, d, _ in items]
-
-    def values(self, x) -> np.ndarray:
-        out = np.empty(len(self.items))
-        for i, (norm, matrix, offset, d) in enumerate(self.items):
-            u = matrix @ x - offset
-            out[i] = d * d * (u[0] * u[0] + u[1] * u[1]) if norm else d * u[0]
-        return out
-
-    def jacobian(self, x) -> np.ndarray:
-        out = np.empty((len(self.items), 4))
-        for i, (norm, matrix, offset, d) in enumerate(self.items):
-            if norm:
-                out[i] = (2.0 * d * d * (matrix @ x - offset))[None, :] @ matrix
-            else:
-                out[i] = np.array([[d]]) @ matrix
-        return out
 
 
 def slsqp(fun_and_grad, z0, sides, sides_jacobian, m: int, maxiter: int, acc: float):

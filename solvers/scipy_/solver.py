@@ -68,9 +68,10 @@ scipy-slsqp
     (~10 us), so what surrounds it is most of the time. The solver calls SciPy's public
     ``minimize(method="SLSQP")``, its overhead included (the baseline a user runs); around it
     one ``x(z)`` per point is shared by the cost and the rows, the start's residuals and
-    Jacobian are reused, LAPACK ``trtrs`` is called as ``solve_triangular`` calls it, and the
-    norm and linear rows are evaluated without the generic loop (each measured by
-    ``python benchmarks/overhead_study.py --ablate``). The copy of ``_minimize_slsqp``'s loop
+    Jacobian are reused, and LAPACK ``trtrs`` is called as ``solve_triangular`` calls it
+    (measured by ``python benchmarks/overhead_study.py --ablate``). The rows are every
+    kind's own form (:class:`~constrained_tma.solvers.bound_forms.NumericRows`); issue 20 removed
+    the special case of norm and linear rows (``FastRows``). The copy of ``_minimize_slsqp``'s loop
     around SciPy's private step that issue 11 added (0.62 / 1.14 / 0.79 ms a solve less on
     fig8 unconstrained / equality / inequality) was removed by issue 18.
 

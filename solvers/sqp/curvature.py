@@ -9,9 +9,9 @@ pairs it uses.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
+
+from constrained_tma.model.functionals import kind_of
 
 
 def curvature_rows(bounds, x, multipliers, use) -> np.ndarray | None:
@@ -44,14 +44,11 @@ def curvature_rows_of(terms, x) -> np.ndarray | None:
     """:func:`curvature_rows` of the ``(bound, mu)`` pairs with ``mu != 0`` it uses."""
     if not any(getattr(b.q, "hessian", None) is not None for b, _ in terms):
         return None
-    if len(terms) == 1 and getattr(terms[0][0].q, "kind", None) == "norm":
-        # Rank one and PSD, orthogonal to the gradient: M_+ is mu Hess |u| for mu > 0, else 0.
+    if len(terms) == 1:     # the kind's own rows where it has them (a norm's: rank one)
         b, mu = terms[0]
-        if mu < 0.0:
-            return None
-        ux, uy = b.q.affine(x).tolist()
-        length = math.hypot(ux, uy)
-        return (math.sqrt(mu / (2.0 * length)) / length * (np.array([-uy, ux]) @ b.q.matrix))[None, :]
+        alone = kind_of(b.q).curvature_alone(b.q, x, mu)
+        if alone is not NotImplemented:
+            return alone
     total = np.zeros((4, 4))
     gradients = []
     for b, mu in terms:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..correction import newton_move
 from .model import BoundSet, Linearization, is_singular
 from .step_problem import Step
 
@@ -43,10 +44,9 @@ def model_violation(problem, x, g, lin: Linearization, bound_set: BoundSet | Non
 
 def second_order_correction(problem, x, g, lin: Linearization, trial_x, trial_violations) -> np.ndarray | None:
     """The trial point moved onto the model's values of the linearized bounds it violates,
-    ``q_i -> clip(q_i(x) + grad q_i . g, lower_i, upper_i)``, by the least-norm Newton step
-    ``d = A^T (A A^T)^-1 (target - q(trial))`` with A the gradients at the trial point
-    (Fletcher's second-order correction). For one norm functional the step is exact: for speed
-    it rescales the velocity, keeping the course. ``None`` when there is nothing to correct."""
+    ``q_i -> clip(q_i(x) + grad q_i . g, lower_i, upper_i)``, by the least-norm Newton move of
+    :func:`constrained_tma.solvers.correction.newton_move` (Fletcher's second-order correction, the
+    one gauss-newton uses too). ``None`` when there is nothing to correct or it cannot be."""
     chosen = [i for i in np.flatnonzero(lin.linearized) if trial_violations[i] > 0.0]
     if not chosen:
         return None
@@ -57,8 +57,10 @@ def second_order_correction(problem, x, g, lin: Linearization, trial_x, trial_vi
                        for i in chosen])
     a = np.array([b.q.gradient(trial_x) for b in bounds], dtype=float)
     gap = target - np.array([b.value(trial_x) for b in bounds])
-    d = a.T @ np.linalg.lstsq(a @ a.T, gap, rcond=None)[0]
-    return trial_x + d if np.all(np.isfinite(d)) else None
+    point = np.array(trial_x, dtype=float)
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(gap))):
+        return None
+    return point if newton_move(point, a, gap, len(chosen)) else None
 
 
 def step_multipliers(lin: Linearization, step, m: int) -> tuple[np.ndarray, np.ndarray]:

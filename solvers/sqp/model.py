@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from constrained_tma.model.functionals import PlanarKind, kind_of
+
 from .curvature import curvature_rows, curvature_rows_of  # noqa: F401 (curvature_rows: the model's API)
 from .linalg4 import inv4, qr4
 from .step_problem import Cone, StepProblem
@@ -81,8 +83,9 @@ class BoundSet:
     Per bound (lists, read by index): the functional ``q``, ``lower``, ``upper``, ``scale``,
     ``label``; ``cone`` (a norm upper bound kept exact by a step solver with ``exact_norms``);
     ``lower_linear`` / ``upper_linear``, the sides its row carries where the gradient exists (a
-    norm's lower bound ``<= 0`` holds for every state and is left out); ``user`` (a user
-    functional, which may say itself where it is singular). ``scales`` as an array; ``curved``:
+    norm's lower bound ``<= 0`` holds for every state and is left out: each kind says which,
+    ``kind.cone`` and ``kind.vacuous_lower``); ``user`` (a functional that is not a built-in
+    planar kind, which may say itself where it is singular). ``scales`` as an array; ``curved``:
     some functional has a Hessian (else no curvature rows). :meth:`values` and
     :meth:`violations` are ``Bound.value`` and ``Bound.violation`` of every bound with each
     value computed once (the loop reuses a trial point's values at the next iterate).
@@ -91,18 +94,16 @@ class BoundSet:
     def __init__(self, bounds, exact_norms: bool):
         self.bounds = tuple(bounds)
         self.m = len(self.bounds)
-        kinds = [getattr(b.q, "kind", "user") for b in self.bounds]
+        kinds = [kind_of(b.q) for b in self.bounds]
         self.q = [b.q for b in self.bounds]
         self.lower = [b.lower for b in self.bounds]
         self.upper = [b.upper for b in self.bounds]
         self.scale = [b.scale for b in self.bounds]
         self.scales = np.array(self.scale, dtype=float)
         self.labels = [b.label for b in self.bounds]
-        self.user = [kind == "user" for kind in kinds]
-        self.cone = [exact_norms and kind == "norm" and b.has_upper and not b.is_equality
-                     for b, kind in zip(self.bounds, kinds)]
-        self.lower_linear = [b.has_lower and not (kind == "norm" and b.lower <= 0.0 and not b.is_equality)
-                             for b, kind in zip(self.bounds, kinds)]
+        self.user = [not isinstance(kind, PlanarKind) for kind in kinds]
+        self.cone = [exact_norms and kind.cone(b) for b, kind in zip(self.bounds, kinds)]
+        self.lower_linear = [b.has_lower and not kind.vacuous_lower(b) for b, kind in zip(self.bounds, kinds)]
         self.upper_linear = [b.has_upper and not cone for b, cone in zip(self.bounds, self.cone)]
         self.curved = any(getattr(q, "hessian", None) is not None for q in self.q)
 
