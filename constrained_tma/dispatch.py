@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 
@@ -9,12 +10,14 @@ import numpy as np
 
 from .model.problem import STATE_SIZE, Problem
 from .model.result import Result, Status
+from .model.starts import MAX_STARTS, start_points, starts_reason
 from .numerics.failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS, is_arithmetic
 from .numerics.rank import rank_test
 from .numerics.tolerances import DIVERGED_RANGE_FACTOR, FEASIBILITY_RTOL
 from .solvers import available_solvers, get_solver
 
-__all__ = ["solve", "available_solvers", "FEASIBILITY_RTOL"]
+__all__ = ["DISTINCT_RTOL", "MAX_STARTS", "solve", "anchor_of", "available_solvers", "best_result", "check_starts",
+           "distinct_minima", "FEASIBILITY_RTOL"]
 
 
 def resolve_options(solver, options: dict) -> tuple[np.ndarray | None, dict]:
@@ -40,7 +43,7 @@ def resolve_options(solver, options: dict) -> tuple[np.ndarray | None, dict]:
     return x0, merged
 
 
-def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
+def solve(problem: Problem, solver: str = "gauss-newton", starts: int = 1, **options) -> Result:
     """Solve ``problem`` with the solver registered as ``solver``.
 
     Options are the solver's own (see its ``defaults``) plus ``x0`` (default ``problem.x0``).
@@ -48,13 +51,39 @@ def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
     before solving; a numerical failure (:data:`constrained_tma.numerics.failures.NUMERICAL_FAILURES`)
     returns a Result with ``success == False`` and the exception in its detail; a programming
     error raises. ``extras["kernel"]`` names the implementation that ran (``Solver.kernel``).
+
+    ``starts=K`` (an integer from 1 to :data:`MAX_STARTS`) solves from the first K starts of
+    :func:`constrained_tma.model.starts.start_points` and returns the best Result (the least cost
+    of the successes, else of all), with ``extras["starts"]``: how many ran, succeeded, the
+    distinct minima among the successes (costs more than :data:`DISTINCT_RTOL` apart) and their
+    costs, which start won, and the iterations of all; ``solve_time`` is the time of all of them
+    and of the starts' unconstrained anchor.
     """
     if not isinstance(problem, Problem):
         raise ValueError(f"solve() needs a constrained_tma.Problem, got {type(problem).__name__}")
+    count = check_starts(starts)
     impl = get_solver(solver)
     x0, merged = resolve_options(impl, options)
     impl.check(problem, merged)
     start = problem.x0 if x0 is None else x0
+    if count == 1:
+        return _solve_from(problem, solver, impl, start, merged)
+    return _best_of(problem, solver, impl, start, merged, count)
+
+
+DISTINCT_RTOL = 1e-6    # two successes whose costs differ by more than this (relative) are distinct minima
+
+
+def check_starts(starts) -> int:
+    """``starts`` as a count, or ``ValueError`` naming the value."""
+    reason = starts_reason(starts)
+    if reason:
+        raise ValueError(f"starts = {starts!r}: {reason}")
+    return int(starts)
+
+
+def _solve_from(problem, solver, impl, start, merged) -> Result:
+    """One solve from ``start`` (the front door's rules, :func:`make_result`)."""
     tic = time.perf_counter()
     try:
         outcome = impl.run(problem, np.array(start, dtype=float), merged)
@@ -64,11 +93,54 @@ def solve(problem: Problem, solver: str = "gauss-newton", **options) -> Result:
         elapsed = time.perf_counter() - tic
         status = Status.NUMERICAL_ERROR if is_arithmetic(exc) else Status.SOLVER_ERROR
         return make_result(problem, solver, np.array(start, dtype=float), status, 0, 0, elapsed,
-                       {"detail": f"{type(exc).__name__}: {exc}", "kernel": impl.kernel(merged)}, examine=False)
+                           {"detail": f"{type(exc).__name__}: {exc}", "kernel": impl.kernel(merged)}, examine=False)
     elapsed = time.perf_counter() - tic
     extras = outcome.extras if "kernel" in outcome.extras else {**outcome.extras, "kernel": impl.kernel(merged)}
     return make_result(problem, solver, outcome.x, outcome.status, outcome.iterations, outcome.evaluations,
-                   elapsed, extras, cost=outcome.cost)
+                       elapsed, extras, cost=outcome.cost)
+
+
+def distinct_minima(costs) -> list[float]:
+    """The distinct values of ``costs`` (sorted), two being one where within :data:`DISTINCT_RTOL`
+    (relative) of the least of its group."""
+    out: list[float] = []
+    for cost in sorted(c for c in costs if math.isfinite(c)):
+        if not out or cost - out[-1] > DISTINCT_RTOL * max(abs(out[-1]), 1e-300):
+            out.append(cost)
+    return out
+
+
+def anchor_of(problem, start) -> tuple[np.ndarray | None, float]:
+    """The starts' anchor (:mod:`constrained_tma.model.starts`): the unconstrained ``gauss-newton``
+    estimate from ``start`` where the Problem has constraints and it succeeds, else None; and the
+    time it took (s)."""
+    if not problem.constraints:
+        return None, 0.0
+    impl = get_solver("gauss-newton")
+    free = _solve_from(problem.with_constraints(), "gauss-newton", impl, start, impl.defaults)
+    return (free.x if free.success else None), free.solve_time
+
+
+def best_result(results, anchor_time: float = 0.0) -> Result:
+    """The best of one Problem's multi-start Results (:func:`solve`'s ``starts``), with
+    ``extras["starts"]``; its ``solve_time`` is the solves' (each as ``solve`` measures it: the
+    solver, not the Result's construction) and the anchor's."""
+    succeeded = [k for k, r in enumerate(results) if r.success]
+    pool = succeeded or [k for k, r in enumerate(results) if math.isfinite(r.cost)] or [0]
+    best = min(pool, key=lambda k: results[k].cost)
+    minima = distinct_minima(results[k].cost for k in succeeded)
+    extras = {**results[best].extras, "starts": {
+        "count": len(results), "succeeded": len(succeeded), "distinct": len(minima), "costs": minima,
+        "best": best, "iterations": sum(r.iterations for r in results)}}
+    elapsed = anchor_time + sum(r.solve_time for r in results)
+    return dataclasses.replace(results[best], extras=extras, solve_time=elapsed)
+
+
+def _best_of(problem, solver, impl, start, merged, count) -> Result:
+    """The best of ``count`` solves from :func:`~constrained_tma.model.starts.start_points`."""
+    anchor, anchor_time = anchor_of(problem, start)
+    points = start_points(problem, count, x0=start, anchor=anchor)
+    return best_result([_solve_from(problem, solver, impl, point, merged) for point in points], anchor_time)
 
 
 def make_result(problem, solver, x, status, iterations, evaluations, elapsed, extras, cost=None,
@@ -122,7 +194,8 @@ def make_result(problem, solver, x, status, iterations, evaluations, elapsed, ex
         status = Status.DIVERGED
     x.setflags(write=False)
     return Result(x=x, status=status, iterations=int(iterations), evaluations=int(evaluations),
-                  cost=cost, max_violation=violation, solve_time=elapsed, solver=solver, extras=extras)
+                  cost=cost, max_violation=violation, solve_time=elapsed, solver=solver, extras=extras,
+                  problem=problem)
 
 
 # Statuses the runaway rule leaves alone: they say more than DIVERGED would.

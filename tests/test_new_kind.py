@@ -207,7 +207,8 @@ def ref_problem(name: str):
 
 def test_the_built_in_kinds_are_compiled_and_not_called_back():
     problem = ctma.load_scenario("fig6").realize(frequency=1.0).problem.with_constraints(
-        Constraint(speed(), 0.005, 0.02), Constraint(ctma.course(), 30.0, 60.0), Constraint(ctma.offset_at(0.0), 0.0, None))
+        Constraint(speed(), 0.005, 0.02), Constraint(ctma.course(), 30.0, 60.0),
+        Constraint(ctma.offset_at(0.0), 0.0, None))
     assert ctma.solve(problem, "gauss-newton").extras["callbacks"] == []
 
 
@@ -226,3 +227,18 @@ def test_the_one_second_order_correction_moves_onto_a_speed_circle_exactly():
     point = x.copy()
     assert not newton_move(point, twice, np.array([1e-3, 2e-3]), 2)
     assert np.array_equal(point, x)
+
+
+def test_kinds_pickle_by_reference_so_a_problem_in_another_process_keeps_the_compiled_path():
+    import pickle
+
+    from constrained_tma.model.functionals import ANGLE, NORM
+
+    problem = ctma.load_scenario("fig6").realize(frequency=1.0).problem.with_constraints(
+        Constraint(speed(), 0.005, 0.02), Constraint(ctma.course(), 30.0, 60.0),
+        Constraint(range_rate_at(0.0), -1.0, 1.0))
+    copied = pickle.loads(pickle.dumps(problem))
+    assert [b.q.kind for b in copied.bounds][:2] == [NORM, ANGLE]
+    kinds = [bound.q.kind for bound in copied.bounds]
+    assert kinds[0] is NORM and kinds[1] is ANGLE and kinds[2] is RANGE_RATE
+    assert ctma.solve(copied, "gauss-newton").extras["callbacks"] == ["range_rate_at(0)"]

@@ -9,11 +9,13 @@ from pathlib import Path
 
 from ..scenario import Scenario, builtin_scenarios, load_scenario
 from ..study import harness
+from ..study.comparison import RECOMMENDED_STARTS, STARTS_SAMPLE
 from ..study.executors import make_executor
+from ..study.storage import check_output
 from . import options as cli_options
 from .options import safe_file_stem, say
 
-__all__ = ["DEFAULT_SOLVER", "FIGURE_SUFFIXES", "QUICK_FREQUENCIES", "QUICK_RUNS", "default_out", "executor_of",
+__all__ = ["DEFAULT_SOLVER", "starts_samples", "FIGURE_SUFFIXES", "QUICK_FREQUENCIES", "QUICK_RUNS", "default_out", "executor_of",
            "figure_out", "run_sweep", "scenario_of", "solver_names", "usable_solvers"]
 
 DEFAULT_SOLVER = "gauss-newton"
@@ -46,6 +48,8 @@ def scenario_of(args, name: str | None = None) -> Scenario:
     scenario = load_scenario(name)
     if getattr(args, "quick", False):
         scenario = harness.coarsen(scenario, QUICK_FREQUENCIES, QUICK_RUNS)
+    if getattr(args, "starts", None) is not None:
+        scenario = scenario.with_starts(args.starts)
     return scenario
 
 
@@ -83,3 +87,21 @@ def figure_out(out: str | None, stem: str) -> Path:
     if path.suffix.lower() not in FIGURE_SUFFIXES:
         raise ValueError(f"--out {out}: expected an image file ending in {', '.join(FIGURE_SUFFIXES)}")
     return path
+
+
+def starts_samples(args, scenarios, out_dir: Path) -> dict:
+    """The starts' measure of the report (``STARTS_SAMPLE``: the first runs of figure 8 and crlb with
+    ``RECOMMENDED_STARTS``): scenario name -> (sample scenario, its table's path); none with
+    ``--starts`` (the main sweeps have them already) or ``--quick``."""
+    if args.starts is not None or args.quick:
+        return {}
+    out = {}
+    for scenario in scenarios:
+        runs = STARTS_SAMPLE.get(scenario.name)
+        if runs is None:
+            continue
+        sample = harness.coarsen(scenario, len(scenario.frequencies), runs, len(scenario.delay_stds))
+        path = out_dir / f"{safe_file_stem(scenario.name)}_{RECOMMENDED_STARTS}starts.parquet"
+        check_output(path)
+        out[scenario.name] = (sample.with_starts(RECOMMENDED_STARTS), path)
+    return out

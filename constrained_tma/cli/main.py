@@ -36,16 +36,17 @@ from .. import __version__
 from ..scenario import Scenario, builtin_scenarios, load_scenario
 from ..scenario.limits import amplitude_reason
 from ..study import harness
+from ..study.comparison import RECOMMENDED_STARTS
 from ..study.executors import cores
 from ..study.outputs import OutputError, make_folder
 from ..study.storage import check_output, read_table
 from . import options as cli_options
 from .inputs import (DEFAULT_SOLVER, QUICK_FREQUENCIES, QUICK_RUNS, default_out, executor_of, figure_out, run_sweep,
-                     scenario_of, solver_names, usable_solvers)
+                     scenario_of, solver_names, starts_samples, usable_solvers)
 from .options import (EXIT_USAGE, add_executor_arguments, add_option_argument, add_quick_argument, add_solver_argument,
                       check_frequency, finite_float, frequency, nonempty_path, nonnegative_float, nonnegative_int,
                       run_command, safe_file_stem, say)
-from .text import failed_text, format_table, frame_text, plain, status_counts
+from .text import certificate_text, failed_text, format_table, frame_text, plain, status_counts
 
 
 class _Parser(argparse.ArgumentParser):
@@ -102,6 +103,11 @@ def cmd_solve(args) -> int:
     for row in rows:
         if row["constraints"]:
             print(f"{row['mode']}: {row['constraints']}")
+    for row in rows:
+        print(f"{row['mode']}: {certificate_text(row)}")
+        if row["starts"] > 1:
+            print(f"{row['mode']}: {row['starts']} starts, {row['minima']:.0f} distinct minima among the "
+                  f"successes (costs {row['minima_costs'] or 'none'})")
     for row in rows:
         if not row["success"]:
             print(f"{row['mode']}: {row['message']}")
@@ -226,13 +232,18 @@ def cmd_reproduce(args) -> int:
     outs = {scenario.name: default_out(scenario, out_dir) for scenario in scenarios}
     for out in outs.values():  # every table's path, before the first sweep writes anything
         check_output(out)
-    tables, seconds = {}, {}
+    samples = starts_samples(args, scenarios, out_dir)
+    tables, seconds, starts = {}, {}, {}
     tic = time.perf_counter()
     with executor_of(args) as executor:
         for scenario in scenarios:
             start = time.perf_counter()
             tables[scenario.name] = run_sweep(args, scenario, solvers, executor, outs[scenario.name])
             seconds[scenario.name] = time.perf_counter() - start
+        for name, (sample, out) in samples.items():
+            start = time.perf_counter()
+            starts[name] = run_sweep(args, sample, solvers, executor, out)
+            seconds[f"{name}, {RECOMMENDED_STARTS} starts"] = time.perf_counter() - start
     sweeps_s = time.perf_counter() - tic
     import pandas as pd
 
@@ -253,7 +264,8 @@ def cmd_reproduce(args) -> int:
         report_job = []
 
         def start_report():
-            report_job.append(writer.submit(write_report, held, out_dir, drawn.result, scenarios=by_name))
+            report_job.append(writer.submit(write_report, held, out_dir, drawn.result, scenarios=by_name,
+                                            starts=starts))
 
         try:
             paths = figures.save_figures(pd.concat(held.values(), ignore_index=True), out_dir, solvers=every,
@@ -264,10 +276,11 @@ def cmd_reproduce(args) -> int:
         drawn.set_result(paths)
         figures_s = time.perf_counter() - tic - sweeps_s
         report = (report_job[0] if report_job else writer.submit(write_report, held, out_dir, paths,
-                                                                scenarios=by_name)).result()
+                                                                scenarios=by_name, starts=starts)).result()
     for warning in caught:
         say(f"note: {warning.message}")
-    rows = [[name, len(tables[name]), seconds[name], failed_text(tables[name])] for name in tables]
+    every_table = [*tables.items(), *((f"{name}, {RECOMMENDED_STARTS} starts", t) for name, t in starts.items())]
+    rows = [[name, len(table), seconds[name], failed_text(table)] for name, table in every_table]
     print(format_table(["scenario", "rows", "wall time [s]", "failed (by status)"], rows))
     shares = harness.time_shares(pd.concat(tables.values(), ignore_index=True))
     print(format_table(["solver", "solve time [s]", "share of solve time"],

@@ -43,6 +43,7 @@ import sys
 import tomllib
 
 from ..dispatch import resolve_options
+from ..model.starts import MAX_STARTS
 from ..scenario.limits import frequency_reason
 from ..solvers import get_solver
 from ..study import harness
@@ -100,6 +101,11 @@ def nonnegative_int(text: str) -> int:
 
 def positive_int(text: str) -> int:
     return _integer(text, 1)
+
+
+def start_count(text: str) -> int:
+    """``--starts``: an integer from 1 to :data:`~constrained_tma.model.starts.MAX_STARTS`."""
+    return _integer(text, 1, MAX_STARTS)
 
 
 def worker_count(text: str) -> int:
@@ -238,9 +244,13 @@ def add_solver_argument(p, what: str) -> None:
 
 
 def add_option_argument(p) -> None:
+    """``--option KEY=VALUE`` and ``--starts K``, the solve's settings."""
     p.add_argument("--option", action="append", type=option_pair, metavar="KEY=VALUE",
                    help="solver option (repeatable), VALUE in TOML: tol=1e-12, hessian=exact, phase_one=false; "
                         "given to every selected solver that has KEY (see their defaults)")
+    p.add_argument("--starts", type=start_count, metavar="K",
+                   help=f"starts per solve, 1 to {MAX_STARTS}: the best of the fix, the course branches, the "
+                        "mirror and seeded spreads (default: the scenario's [estimator] starts, else 1)")
 
 
 def add_quick_argument(p, frequencies: int = 9, runs: int = 5) -> None:

@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import math
 
+from ..model.certificate import SADDLE_RTOL
 from ..report.markdown import text_table
 
-__all__ = ["failed_text", "format_table", "frame_text", "plain", "status_counts"]
+__all__ = ["certificate_text", "failed_text", "format_table", "frame_text", "plain", "status_counts"]
 
 
 def format_table(headers, rows) -> str:
@@ -34,6 +35,20 @@ def failed_text(table) -> str:
     """How many rows failed, and with which statuses: ``"16 (12 DIVERGED, 4 RANK_DEFICIENT)"``, ``"0"``."""
     failed = int((~table["success"].astype(bool)).sum())
     return f"{failed} ({status_counts(table)})" if failed else "0"
+
+
+def certificate_text(row) -> str:
+    """A sweep row's KKT certificate in one line (``kkt_*`` columns, docs/solvers.md):
+    ``"KKT: stationarity 2.3e-08, violation 4.7e-13, complementarity 1.1e-14, wrong sign 0,
+    curvature 3.8e-05"``, ``" (a saddle)"`` after a negative curvature; ``"KKT: not judged"``
+    without one."""
+    if not math.isfinite(row.get("kkt_stationarity", math.nan)):
+        return "KKT: not judged"
+    names = (("stationarity", row["kkt_stationarity"]), ("violation", row["max_violation"]),
+             ("complementarity", row["kkt_complementarity"]), ("wrong sign", row["kkt_wrong_sign"]),
+             ("curvature", row["kkt_curvature"]))
+    text = ", ".join(f"{name} {value:.2g}" for name, value in names)
+    return "KKT: " + text + (" (a saddle)" if row["kkt_curvature"] < -SADDLE_RTOL else "")
 
 
 def plain(value):

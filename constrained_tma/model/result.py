@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+
+from .certificate import Certificate, certify
 
 
 class Status(enum.Enum):
@@ -40,7 +43,12 @@ class Result:
     ``iterations`` and ``evaluations`` follow each solver's documented sense (see
     ``constrained_tma.solvers``). ``solve_time`` is wall time in seconds measured by
     :func:`constrained_tma.solve` around the solver. ``extras`` holds solver-specific
-    diagnostics (e.g. the final Lagrange multiplier of ``gauss-newton``).
+    diagnostics (e.g. the final Lagrange multiplier of ``gauss-newton``; ``extras["multipliers"]``:
+    the solver's own KKT multipliers, where it reports them, in the convention of
+    :mod:`constrained_tma.model.certificate`). ``kkt`` is the point's optimality certificate
+    (:class:`~constrained_tma.model.certificate.Certificate`, the same formulas for every solver),
+    computed from ``problem`` when first read (about 0.5 ms: a solve does not pay for it unless
+    it is asked); ``None`` where it cannot be judged.
     """
 
     x: np.ndarray
@@ -52,6 +60,15 @@ class Result:
     solve_time: float
     solver: str
     extras: dict = field(default_factory=dict)
+    problem: object = field(default=None, repr=False)
+
+    @cached_property
+    def kkt(self) -> Certificate | None:
+        """The KKT certificate at ``x`` (:func:`~constrained_tma.model.certificate.certify`)."""
+        if self.problem is None:
+            return None
+        own = self.extras.get("multipliers")
+        return certify(self.problem, self.x, own, self.solver if own is not None else "least squares")
 
     @property
     def success(self) -> bool:

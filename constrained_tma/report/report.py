@@ -28,10 +28,11 @@ import pandas as pd
 from ..analysis import theory
 from ..figures.registry import FIGURES, RATIO_FIGURE, ratio_stem
 from ..metrics import PARAMETERS
+from ..model.certificate import SADDLE_RTOL
 from ..scenario import UNCONSTRAINED, Scenario
 from ..study.comparison import COST_FLOOR, COST_GAP_TOL, TIME_SHIFT_MS, cost_gaps, shifted_geometric_mean
 from .markdown import MISSING, markdown_table
-from .sections import claims_section, monte_carlo_section
+from .sections import claims_section, monte_carlo_section, starts_section
 
 __all__ = ["mode_constraints", "modes_table", "summarize", "failures", "efficiency_tables", "environment",
            "write_report"]
@@ -91,6 +92,31 @@ def summarize(table: pd.DataFrame) -> pd.DataFrame:
         line[f"gaps > {COST_GAP_TOL:g}"] = int((gap > COST_GAP_TOL).sum())
         line["mirrors"] = int(ok["mirror"].astype(bool).sum())
         out.append(line)
+    return pd.DataFrame(out)
+
+
+STATIONARY = 1e-6      # the certificate's stationarity a success is expected to reach (issue 21)
+
+
+def certificates(table: pd.DataFrame) -> pd.DataFrame:
+    """Per (solver, mode), the KKT certificates of the successful rows (``kkt_*``,
+    :mod:`constrained_tma.model.certificate`) and the share at a worse minimum than another solver's."""
+    gaps = cost_gaps(table)
+    out = []
+    for solver, mode, rows in _ordered_groups(table):
+        ok = rows[rows["success"].astype(bool)]
+        stationarity = ok.get("kkt_stationarity", pd.Series(np.nan, index=ok.index)).astype(float)
+        curvature = ok.get("kkt_curvature", pd.Series(np.nan, index=ok.index)).astype(float)
+        wrong = ok.get("kkt_wrong_sign", pd.Series(np.nan, index=ok.index)).astype(float)
+        out.append({
+            "solver": solver, "mode": mode, "succeeded": len(ok),
+            "median stationarity": float(stationarity.median()), "max stationarity": float(stationarity.max()),
+            f"stationarity > {STATIONARY:g}": int((stationarity > STATIONARY).sum()),
+            "not judged": int(stationarity.isna().sum()),
+            "max wrong sign": float(wrong.max()), "saddles": int((curvature < -SADDLE_RTOL).sum()),
+            f"worse minimum (%, gap > {COST_GAP_TOL:g})":
+                100.0 * float((gaps.loc[ok.index] > COST_GAP_TOL).mean()) if len(ok) else float("nan"),
+        })
     return pd.DataFrame(out)
 
 
@@ -222,7 +248,8 @@ def _scenario_section(name: str, table: pd.DataFrame, scenario: Scenario | None 
     if not failed.empty:
         lines += ["Failures by status:", "", markdown_table(failed), ""]
     lines += ["### Reliability and effort (successful rows)", "", markdown_table(summary[reliability]), "",
-              "### Accuracy (successful rows)", "", markdown_table(summary[accuracy]), ""]
+              "### Accuracy (successful rows)", "", markdown_table(summary[accuracy]), "",
+              "### Optimality certificates (successful rows)", "", markdown_table(certificates(table)), ""]
     if scenario is not None:
         lines += _efficiency_section(table, scenario)
     lines += monte_carlo_section(table)
@@ -230,14 +257,16 @@ def _scenario_section(name: str, table: pd.DataFrame, scenario: Scenario | None 
 
 
 def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
-                 scenarios: dict[str, Scenario] | None = None) -> Path:
+                 scenarios: dict[str, Scenario] | None = None, starts: dict[str, pd.DataFrame] | None = None) -> Path:
     """Write ``out_dir/report.md`` for the sweep tables keyed by scenario name; link the figures
     (paths made relative to ``out_dir``; ``figure_paths`` may be a callable returning them, called
     once everything else is computed). The tables of the paper's scenarios (``fig4`` ...
     ``fig8``) give the "Paper claims" section (:mod:`constrained_tma.claims.evaluate`); a table with
     several runs per grid point gets the Monte Carlo intervals; a table of a straight-array
     scenario gets an efficiency section, its bounds computed from ``scenarios[name]`` (default:
-    the built-in scenario of that name, if it describes the table). Returns the report's path."""
+    the built-in scenario of that name, if it describes the table); ``starts[name]``, a sweep of
+    some of the table's tasks with several starts, gives the section "Local minima and starts"
+    (:func:`~constrained_tma.report.sections.starts_section`). Returns the report's path."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     env = environment()
@@ -260,10 +289,15 @@ def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
              "the known side of the array); `none` for the unconstrained mode.",
              f"- {VIOLATION}: largest violation of any of the mode's constraints over that constraint's scale "
              "(dimensionless: speed over S_max, range over its largest bound, angles over 1 deg; "
-             "`constrained_tma.model.constraints`); 0 for the unconstrained mode.", ""]
+             "`constrained_tma.model.constraints`); 0 for the unconstrained mode.",
+             "- optimality certificates (`constrained_tma.model.certificate`, docs/solvers.md): stationarity "
+             "max_j |(J^T f + sum nu_i grad q_i)_j| / (|J_j| max(1, |f|)) with the solver's multipliers or "
+             "least-squares ones over the active sides; wrong sign: the largest multiplier of the wrong sign "
+             "on the same scale; saddles: a negative curvature of the Lagrangian on the active bounds' "
+             f"tangent space; worse minimum: the share of successes with a cost gap above {COST_GAP_TOL:g}.", ""]
     lines += claims_section(tables, scenarios)
     sections = {name: _scenario_section(name, table, _report_scenario(name, table, scenarios or {}))
-                for name, table in tables.items()}
+                + starts_section(table, (starts or {}).get(name)) for name, table in tables.items()}
     # The figures are linked last: ``figure_paths`` may be a callable that waits for them to be
     # drawn (``ctma reproduce`` computes the report while its workers draw).
     groups = _figure_groups(figure_paths() if callable(figure_paths) else figure_paths, tables)

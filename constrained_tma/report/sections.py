@@ -14,9 +14,11 @@ from ..analysis.intervals import monte_carlo_intervals
 from ..analysis.uncertainty import LEVEL, RESAMPLES
 from ..claims import base as claims_base, evaluate as claims
 from ..scenario import UNCONSTRAINED
+from ..study.comparison import COST_GAP_TOL, starts_comparison
 from .markdown import markdown_table
 
-__all__ = ["CLAIM_SCENARIOS", "claims_section", "interval_text", "monte_carlo_section", "monte_carlo_table"]
+__all__ = ["CLAIM_SCENARIOS", "claims_section", "interval_text", "monte_carlo_section", "monte_carlo_table",
+           "starts_section"]
 
 CLAIM_SCENARIOS = ("fig4", "fig5", "fig6", "fig7", "fig8")
 _CI = f"{100 * LEVEL:g}% CI"
@@ -116,3 +118,21 @@ def monte_carlo_section(table: pd.DataFrame) -> list[str]:
             *_holding_one(mc), "",
             "<details><summary>Per grid point</summary>", "", markdown_table(shown, missing="-"), "",
             "</details>", ""]
+
+
+def starts_section(table: pd.DataFrame, starts: pd.DataFrame | None) -> list[str]:
+    """"### Local minima and starts": on the tasks of ``starts`` (a sweep with several starts,
+    ``ctma reproduce``'s sample), the share of successes at a worse minimum with one start and
+    with several (:func:`~constrained_tma.study.comparison.starts_comparison`); empty without."""
+    if starts is None or starts.empty:
+        return []
+    compared = starts_comparison(table, starts)
+    if compared.empty:
+        return []
+    runs = sorted(pd.unique(starts["run"]))
+    return ["### Local minima and starts", "",
+            f"The same tasks (runs {runs[0]}-{runs[-1]}, every frequency) solved from one start and from "
+            f"{int(starts['starts'].max())} (`ctma.solve(..., starts=K)`, docs/solvers.md): the share of "
+            f"successes at a worse minimum, a cost more than {COST_GAP_TOL:g} relative above the best known "
+            "(the least cost of any solver with either), and the median solve time with the starts over that "
+            "with one.", "", markdown_table(compared), ""]

@@ -51,6 +51,7 @@ Maneuvers and presumed arrays (DESIGN section 3.1)
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,6 +63,7 @@ from ..model.geometry import array_frame, array_sensors, sample_times, unit
 from ..model.measurement import measured_delays
 from ..model.observer import Leg, Track
 from ..model.problem import Problem
+from ..model.starts import starts_reason
 from .constraint_settings import ConstraintSetting, parse_constraints
 from .geometry_checks import geometry_checks
 from .limits import angle_checks, frequency_checks, noise_checks, realization_checks, sound_speed_check
@@ -74,7 +76,7 @@ __all__ = ["Case", "ConstraintSetting", "DEFAULT_WEIGHT_STD_S", "PRESUMPTIONS", 
 # Weighting std when the delays are noise-free: the paper's Monte Carlo level (DESIGN section 3).
 DEFAULT_WEIGHT_STD_S = 5e-5
 TOP_LEVEL = {"name", "title", "constraint", "estimator", *SCHEMA}
-_STRAIGHT_ESTIMATOR = {"array": ("straight",), "perturbation": None}
+_STRAIGHT_ESTIMATOR = {"array": ("straight",), "perturbation": None, "starts": 1}
 
 
 # -- data ---------------------------------------------------------------------------------------
@@ -168,6 +170,13 @@ class Scenario:
         realization_checks(scenario, where(source, "sweep" if from_sweep["amplitude"] else "perturbation", "amplitude"))
         return scenario
 
+    def with_starts(self, count: int) -> "Scenario":
+        """This scenario with ``[estimator] starts = count`` (``ScenarioError`` for a bad count)."""
+        reason = starts_reason(count)
+        if reason:
+            raise ScenarioError(f"{self.source}: [estimator] starts = {count!r}: {reason}")
+        return dataclasses.replace(self, estimator={**self.estimator, "starts": int(count)})
+
     def to_dict(self) -> dict:
         """The scenario as a plain dict in the schema's layout (for printing and provenance)."""
         out = {"name": self.name, "title": self.title}
@@ -180,6 +189,8 @@ class Scenario:
             out["estimator"] = {"array": array[0] if len(array) == 1 else list(array)}
             if self.estimator["perturbation"] is not None:
                 out["estimator"]["perturbation"] = dict(self.estimator["perturbation"])
+        if self.estimator.get("starts", 1) != 1:
+            out.setdefault("estimator", {})["starts"] = self.estimator["starts"]
         if not self.observer["legs"]:
             out["observer"].pop("legs")
         else:

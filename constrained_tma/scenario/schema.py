@@ -37,6 +37,7 @@ import numpy as np
 
 from ..model import perturbation as pert
 from ..model.observer import Leg
+from ..model.starts import starts_reason
 
 __all__ = ["LEG_KEYS", "MAX_SAMPLES", "MAX_TASKS", "PRESUMPTIONS", "REQUIRED", "SCHEMA", "ScenarioError",
            "UNCONSTRAINED", "coerce", "estimator_section", "grid", "legs", "maneuver_checks", "section",
@@ -248,12 +249,18 @@ def legs(value, at: str) -> tuple[dict, ...]:
 def estimator_section(raw, source: str) -> dict[str, Any]:
     """``[estimator]``: ``array`` (a name of :data:`PRESUMPTIONS` or a list of distinct ones;
     default ``"perturbed"`` with a ``[estimator.perturbation]`` table, else ``"straight"``) and
-    ``perturbation`` (None, or the keys of ``[perturbation]`` with defaults, a fixed phase)."""
+    ``perturbation`` (None, or the keys of ``[perturbation]`` with defaults, a fixed phase) and
+    ``starts`` (how many starts each solve takes, :mod:`constrained_tma.model.starts`; default 1)."""
     if not isinstance(raw, dict):
         raise ScenarioError(f"{source}: [estimator] must be a table, got {type(raw).__name__}")
-    unknown = sorted(set(raw) - {"array", "perturbation"})
+    unknown = sorted(set(raw) - {"array", "perturbation", "starts"})
     if unknown:
-        raise ScenarioError(f"{where(source, 'estimator', unknown[0])}: unknown key; valid keys: array, perturbation")
+        raise ScenarioError(f"{where(source, 'estimator', unknown[0])}: unknown key; valid keys: array, "
+                            "perturbation, starts")
+    starts = raw.get("starts", 1)
+    reason = starts_reason(starts)
+    if reason:
+        raise ScenarioError(f"{where(source, 'estimator', 'starts')} = {starts!r}: {reason}")
     shape = None
     if "perturbation" in raw:
         shape = section(raw["perturbation"], "perturbation", source, table="estimator.perturbation")
@@ -278,7 +285,7 @@ def estimator_section(raw, source: str) -> dict[str, Any]:
                                                       if shape is None else
                                                       "[estimator.perturbation] is the shape of 'perturbed', "
                                                       "which the list leaves out"))
-    return {"array": tuple(names), "perturbation": shape}
+    return {"array": tuple(names), "perturbation": shape, "starts": int(starts)}
 
 
 def maneuver_checks(sections: dict, estimator: dict, source: str) -> None:

@@ -15,7 +15,8 @@ from ..metrics import PARAMETERS
 from .storage import KEY
 
 __all__ = ["TIME_SHIFT_MS", "COST_GAP_TOL", "COST_FLOOR", "TASK_KEYS", "shifted_geometric_mean", "cost_gaps",
-           "RATIO_FLOOR_RTOL", "ANGLE_FLOOR_DEG", "ratio_floor"]
+           "RECOMMENDED_STARTS", "STARTS_SAMPLE", "starts_comparison", "RATIO_FLOOR_RTOL", "ANGLE_FLOOR_DEG",
+           "ratio_floor"]
 
 # Shift of the geometric mean of solve times (Mittelmann's benchmarks use one): it keeps the
 # sub-millisecond solves from dominating the mean through their logarithms.
@@ -54,6 +55,41 @@ def cost_gaps(table: pd.DataFrame) -> pd.Series:
     cost = table["cost"].where(ok)
     best = cost.groupby([table[k] for k in keys]).transform("min")
     return (cost - best) / np.maximum(best, COST_FLOOR)
+
+
+# ``ctma reproduce``'s measure of starts (docs/solvers.md, "Starts"): the recommended K on the
+# first runs of these scenarios (every frequency and noise level), a sample that keeps it near a
+# tenth of the reproduction's time.
+RECOMMENDED_STARTS = 3
+STARTS_SAMPLE = {"fig8": 3, "crlb": 12}
+
+
+def starts_comparison(one: pd.DataFrame, many: pd.DataFrame) -> pd.DataFrame:
+    """Per (solver, mode) on the tasks of ``many`` (a sweep with ``[estimator] starts = K``): the
+    share of successes at a worse minimum (a cost more than :data:`COST_GAP_TOL` above the best
+    known: the least successful cost of the task in either table, over every solver) with one
+    start (``one``: the same tasks in the one-start sweep) and with K, and the median solve time
+    with K over that with one, on the same tasks."""
+    keys = [k for k in TASK_KEYS if k in many.columns]
+    both = pd.concat([one.assign(_k=1), many.assign(_k=2)], ignore_index=True)
+    ok = both["success"].astype(bool)
+    best = both["cost"].where(ok).groupby([both[k] for k in keys]).transform("min")
+    both["_worse"] = ok & (both["cost"] > best + COST_GAP_TOL * np.maximum(best, COST_FLOOR))
+    tasks = pd.MultiIndex.from_frame(many[keys])
+    both = both[pd.MultiIndex.from_frame(both[keys]).isin(tasks)]
+    out = []
+    for (solver, mode), rows in both.groupby(["solver", "mode"], sort=False):
+        single, multi = rows[rows["_k"] == 1], rows[rows["_k"] == 2]
+        if single.empty or multi.empty:
+            continue
+        line = {"solver": solver, "mode": mode, "tasks": len(multi)}
+        for label, part in (("1 start", single), (f"{int(multi['starts'].max())} starts", multi)):
+            done = part[part["success"].astype(bool)]
+            line[f"success (%), {label}"] = 100.0 * len(done) / len(part)
+            line[f"worse minimum (%), {label}"] = 100.0 * float(done["_worse"].mean()) if len(done) else np.nan
+        line["time ratio"] = float(multi["solve_time"].median() / single["solve_time"].median())
+        out.append(line)
+    return pd.DataFrame(out)
 
 
 # -- masking floors -------------------------------------------------------------------------

@@ -210,6 +210,7 @@ def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = 
     gauss-newton stacks in the compiled loop: per problem the Result of ``solve``, the batch's time
     per problem as ``solve_time``); every other task by :func:`solve`."""
     seed = scenario.sweep["seed"] if seed is None else seed
+    starts = scenario.estimator.get("starts", 1)    # [estimator] starts: each task's best of so many
     cases, failures = [], {}
     for k, point in enumerate(points):
         try:
@@ -226,8 +227,8 @@ def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = 
               for mode, name in point.tasks if name == solver]
         if at:
             problems = [cases[k].modes[mode] for k, mode in at]
-            solved.update(zip(((k, mode, solver) for k, mode in at), _solve_tasks(problems, solver,
-                                                                                 options.get(solver, {}))))
+            solved.update(zip(((k, mode, solver) for k, mode in at),
+                              _solve_tasks(problems, solver, {**options.get(solver, {}), "starts": starts})))
     rows = []
     for k, (point, case) in enumerate(zip(points, cases)):
         for mode, solver in point.tasks:
@@ -236,7 +237,7 @@ def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = 
             elif (k, mode, solver) in solved:
                 result, message = solved[(k, mode, solver)]
             else:
-                result, message = _solve_task(case.modes[mode], solver, options.get(solver, {}))
+                result, message = _solve_task(case.modes[mode], solver, {**options.get(solver, {}), "starts": starts})
             rows.append(row(scenario, point, seed, mode, solver, case, result, message))
     return rows
 

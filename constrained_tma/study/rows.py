@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from ..metrics import PARAMETERS, is_mirror, known_side_state, polar_errors, polar_state
+from ..model.certificate import MEASURES
 from ..model.result import Result, Status
 
 __all__ = ["describe_constraints", "noise_level", "row", "turn"]
@@ -64,12 +65,24 @@ def _scalar(value) -> float:
         return math.nan
 
 
+def _certificate_columns(result: Result | None) -> dict:
+    """``kkt_*``: the Result's certificate (NaN where there is none or it cannot be judged);
+    ``starts`` and ``minima``: how many starts the solve took and the distinct minima among their
+    successes (NaN for one start, :func:`constrained_tma.solve`'s ``starts``)."""
+    kkt = result.kkt if result is not None else None
+    starts = result.extras.get("starts", {}) if result is not None else {}
+    return {**{f"kkt_{m}": math.nan if kkt is None else float(getattr(kkt, m)) for m in MEASURES},
+            "starts": int(starts.get("count", 1)), "minima": float(starts.get("distinct", math.nan)),
+            "minima_costs": " ".join(f"{c:.10g}" for c in starts.get("costs", ()))}
+
+
 def _outcome_columns(result: Result | None, message: str) -> dict:
     if result is None:  # refused or raised: nothing was solved
         return {"success": False, "status": Status.SOLVER_ERROR.name, "message": message,
                 "iterations": 0, "evaluations": 0, "solve_time": math.nan, "cost": math.nan,
-                "max_violation": math.nan, "lambda": math.nan, "qp_iterations": math.nan, "kernel": ""}
-    return {"success": result.success, "status": result.status.name,
+                "max_violation": math.nan, "lambda": math.nan, "qp_iterations": math.nan, "kernel": "",
+                **_certificate_columns(None)}
+    return {**_certificate_columns(result), "success": result.success, "status": result.status.name,
             "message": result.message, "iterations": result.iterations, "evaluations": result.evaluations,
             "solve_time": result.solve_time, "cost": result.cost, "max_violation": result.max_violation,
             "lambda": _scalar(result.extras.get("lambda")),

@@ -45,7 +45,9 @@ Table versions
     The columns ``true_range_end``, ``true_bearing_end``, ``err_range_end`` and
     ``err_bearing_end`` (range and bearing at the last sample time) came later within version 2;
     a table written before them reads with NaN there, and the report's claims at the end of the
-    window say "not evaluated".
+    window say "not evaluated". So do the certificate's columns (issue 21): ``kkt_*`` (``Result.kkt``,
+    :mod:`constrained_tma.model.certificate`), and ``starts``, ``minima``, ``minima_costs`` (the
+    starts a solve took, the distinct minima among their successes and their costs; 1 start then).
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..model.certificate import MEASURES
 from ..model.constraints import Constraint, speed
 from .outputs import (METADATA_KEY, PROVENANCE, OutputError, check_folder, foreign, make_folder, metadata_provenance,
                       read_provenance, temporaries, temporary_name)
@@ -83,6 +86,8 @@ COLUMNS: dict[str, str] = {
     **{f"err_{p}": "float64" for p in _POLAR},
     "mirror": "bool", "lambda": "float64", "qp_iterations": "float64", "kernel": "str",
     **{f"true_{p}_end": "float64" for p in _END}, **{f"err_{p}_end": "float64" for p in _END},
+    **{f"kkt_{m}": "float64" for m in MEASURES},    # Result.kkt, the certificate
+    "starts": "int64", "minima": "float64", "minima_costs": "str",   # Result.extras["starts"]
 }
 SUFFIXES = (".parquet", ".csv")
 
@@ -105,9 +110,10 @@ def to_frame(rows) -> pd.DataFrame:
     for name in COLUMNS:
         if name not in frame:
             frame[name] = pd.Series(dtype=COLUMNS[name], index=frame.index)
-    for name in ("message", "constraints", "kernel"):  # CSV reads an empty text back as NaN
+    frame["starts"] = frame["starts"].fillna(1)   # a table written before the column (issue 21): one start
+    for name in ("message", "constraints", "kernel", "minima_costs"):  # CSV reads an empty text back as NaN
         if name in frame:
-            frame[name] = frame[name].fillna("")
+            frame[name] = frame[name].astype(object).fillna("")
     extra = [c for c in frame.columns if c not in COLUMNS]
     return frame[[*COLUMNS, *extra]].astype(COLUMNS).reset_index(drop=True)
 

@@ -341,6 +341,8 @@ def _phases(problem, x0, options) -> Outcome:
     if problem.bounds and np.all(np.isfinite(x)):
         with np.errstate(invalid="ignore", divide="ignore"):
             extras["lam_g"] = multipliers(problem, x, np.array(solution["lam_g"], dtype=float).ravel())
+            # In the certificate's convention (L = PI / 2 + sum nu q): half of PI's multiplier.
+            extras["multipliers"] = {label: 0.5 * value for label, value in extras["lam_g"].items()}
     extras.update({k: v + calls.get(k, 0) for k, v in _calls(stats).items()})
     return Outcome(x=x, status=status, iterations=iterations + int(stats.get("iter_count", 0)),
                    evaluations=int(extras.get("n_call_nlp_f", 0)), extras=extras)

@@ -121,9 +121,11 @@ Stopping
     Jacobian; ``MAX_ITERATIONS`` otherwise.
 
 Options (both solvers)
-    ``max_iterations`` (100), ``tol`` (1e-10: negligible step and relative predicted
-    reduction), ``feas_rtol`` (1e-9: largest violation over scale of a converged iterate; the
-    front door accepts ``tolerances.FEASIBILITY_RTOL``), ``initial_trust_radius`` (1.0, of
+    ``max_iterations`` (100), ``tol`` (1e-12: negligible step and relative predicted
+    reduction; at 1e-10, 128 of 811 successes on samples of fig8, crlb and fig5 stopped with the
+    certificate's stationarity above 1e-6, up to 1.8e-5, against 22 at 1e-12 for one more
+    iteration on average, 6.4 -> 7.3; 1e-13 gained nothing more), ``feas_rtol`` (1e-9: largest
+    violation over scale of a converged iterate; the front door accepts ``tolerances.FEASIBILITY_RTOL``), ``initial_trust_radius`` (1.0, of
     ``||D x0||``), ``qp_options`` (``None``; a dict of backend options over the tight defaults).
     ``sqp-box``: ``qp_solver`` (``None``: the fastest installed by the measured ranking of
     :data:`.qp_steps.QP_PREFERENCE`, daqp first; any name in ``qpsolvers.available_solvers``).
@@ -163,7 +165,7 @@ class _Sqp(Solver):
 
     common_defaults: dict[str, Any] = {
         "max_iterations": 100,
-        "tol": 1e-10,
+        "tol": 1e-12,    # 1e-10 until issue 21 (certificates): see ``tol`` in the module docstring
         "feas_rtol": 1e-9,
         "initial_trust_radius": 1.0,
         "qp_options": None,

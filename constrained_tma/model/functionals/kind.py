@@ -41,6 +41,7 @@ Forms
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 
@@ -103,6 +104,19 @@ class Kind(str):
     angular = False
     code: int | None = None
 
+    def __reduce__(self):
+        """Pickled by reference where the kind is a global of its class's module (the built-ins:
+        ``norm.NORM``...), so that a Problem sent to another process keeps the very kind object,
+        which the compiled Gauss-Newton loop recognizes by identity; else rebuilt from its name."""
+        module = sys.modules.get(type(self).__module__)
+        for name, value in vars(module).items() if module is not None else ():
+            if value is self:
+                return name
+        return self._rebuild()
+
+    def _rebuild(self):
+        return type(self), (str(self),)
+
     def value(self, u: np.ndarray, q) -> float:
         raise NotImplementedError(f"functional kind {str(self)!r} has no value")
 
@@ -150,6 +164,9 @@ class PlanarKind(Kind):
         kind = super().__new__(cls, name)
         kind.code = code
         return kind
+
+    def _rebuild(self):
+        return type(self), (str(self), self.code)
 
     def _atom(self, u, q):
         u0, u1 = float(u[0]), float(u[1]) if self.size > 1 else 0.0
