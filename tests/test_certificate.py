@@ -10,7 +10,7 @@ import pytest
 
 import constrained_tma as ctma
 from constrained_tma import Constraint, range_at, speed
-from constrained_tma.model.certificate import SADDLE_RTOL, certify
+from constrained_tma.model.certificate import FD_STEP, SADDLE_RTOL, certify
 
 CONSTRAINED = [name for name in ctma.solvers.names() if name != "scipy-lsq"]
 
@@ -88,12 +88,15 @@ def test_the_certificate_sees_a_saddle_where_j_t_j_is_positive_definite():
     kkt = certify(SaddleResiduals(), np.zeros(4))
     assert kkt.stationarity == 0.0
     # Column norms 1, so D = I; the smallest eigenvalue -1 over the Gauss-Newton part's largest, 1.
-    assert kkt.curvature == pytest.approx(-1.0, rel=1e-6) and kkt.saddle and kkt.curvature < -SADDLE_RTOL
+    # Central differences of the cubic gradient err by h^2 / 6 times its third derivative, 12
+    # along x0: 2 h^2.
+    truncation = 3.0 * FD_STEP**2
+    assert kkt.curvature == pytest.approx(-1.0, abs=truncation) and kkt.saddle and kkt.curvature < -SADDLE_RTOL
     # A minimum beside it: phi = ((x0^2 - 1)^2 + x0^2) / 2 + ... is least at x0^2 = 1/2, where
     # Hess phi = diag(2, 2, 1, 1) and J^T J = diag(3, 1, 1, 1) (column norms sqrt(3), 1, 1, 1).
     beside = certify(SaddleResiduals(), np.array([np.sqrt(0.5), 0.0, 0.0, 0.0]))
     assert beside.stationarity < 1e-15 and not beside.saddle
-    assert beside.curvature == pytest.approx(2.0 / 3.0, rel=1e-6)   # min of diag(2/3, 2, 1, 1) over max of I
+    assert beside.curvature == pytest.approx(2.0 / 3.0, abs=truncation)   # min of diag(2/3, 2, 1, 1) over max of I
 
 
 @pytest.mark.parametrize("solver", ctma.solvers.names())

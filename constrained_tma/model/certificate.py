@@ -48,7 +48,11 @@ from ..numerics.tolerances import ON_BOUND_RTOL
 
 __all__ = ["FD_STEP", "MEASURES", "SADDLE_RTOL", "Certificate", "certify"]
 
-FD_STEP = 1e-5          # central-difference step of the cost's Hessian, in column-scaled units
+# Central-difference step of the cost's Hessian, in column-scaled units. 1e-5 was within the
+# gradient's round-off where the delays cancel (crlb at sigma = 1e-7: reduced curvatures of
+# 5.4e-6 read -1.1e-6, two false saddles in ctma reproduce); 1e-4 to 1e-2 agree to 1%, and the
+# truncation error at 1e-3 is about 1e-6 of the curvature.
+FD_STEP = 1e-3
 SADDLE_RTOL = 1e-6      # a reduced curvature below -SADDLE_RTOL (relative, above) is a saddle
 DEPENDENT_RTOL = 1e-10  # an active gradient this close to the span of the others gets no multiplier
 MEASURES = ("stationarity", "complementarity", "wrong_sign", "curvature")   # the sweep table's kkt_* columns
