@@ -15,8 +15,8 @@ from ..study.storage import check_output
 from . import options as cli_options
 from .options import safe_file_stem, say
 
-__all__ = ["DEFAULT_SOLVER", "starts_samples", "FIGURE_SUFFIXES", "QUICK_FREQUENCIES", "QUICK_RUNS", "default_out", "executor_of",
-           "figure_out", "run_sweep", "scenario_of", "solver_names", "usable_solvers"]
+__all__ = ["DEFAULT_SOLVER", "FIGURE_SUFFIXES", "QUICK_FREQUENCIES", "QUICK_RUNS", "default_out", "executor_of",
+           "figure_out", "run_sweep", "scenario_of", "solver_names", "starts_samples", "usable_solvers"]
 
 DEFAULT_SOLVER = "gauss-newton"
 QUICK_FREQUENCIES, QUICK_RUNS = 9, 5

@@ -47,7 +47,7 @@ class Result:
     the solver's own KKT multipliers, where it reports them, in the convention of
     :mod:`constrained_tma.model.certificate`). ``kkt`` is the point's optimality certificate
     (:class:`~constrained_tma.model.certificate.Certificate`, the same formulas for every solver),
-    computed from ``problem`` when first read (about 0.5 ms: a solve does not pay for it unless
+    computed from ``problem`` when first read (about 0.25 ms: a solve does not pay for it unless
     it is asked); ``None`` where it cannot be judged.
     """
 
