@@ -17,8 +17,8 @@ Task sets, each solved by every constrained solver with each K:
 The best known cost of a task is the least cost of any successful solve of it (every solver, every
 K). Printed per set, solver and K: the share of successes more than ``WORSE_RTOL`` (1e-5) relative
 above it (a worse minimum), the success rate, and the median time as a ratio to the same solver's
-with one start, measured in the same run (solves interleaved by task). Slow (minutes): not part of
-the test suite.
+with one start, measured in the same run (solves interleaved by task); then ``solve_batch``'s cost
+per problem with the most starts against one. Slow (minutes): not part of the test suite.
 """
 
 from __future__ import annotations
@@ -99,6 +99,23 @@ def _solve_task(args):
     return out
 
 
+def batch_ratio(starts: int, repeats: int = 3) -> str:
+    """``solve_batch`` of 120 fig8 problems (40 runs x 3 modes) with ``starts`` against one start:
+    gauss-newton's stacks hold every start and anchor; the fastest of ``repeats``, CPU time."""
+    scenario = ctma.load_scenario("fig8")
+    problems = [p for run in range(40) for p in scenario.realize(1.0, seed=realization_seed(7, run)).modes.values()]
+    times = {}
+    for k in (1, starts):
+        best = np.inf
+        for _ in range(repeats):
+            tic = time.process_time()
+            ctma.solve_batch(problems, "gauss-newton", starts=k)
+            best = min(best, time.process_time() - tic)
+        times[k] = best / len(problems)
+    return (f"solve_batch, gauss-newton, fig8 (120 problems): {1e6 * times[1]:.0f} us a problem with one start, "
+            f"{1e6 * times[starts]:.0f} us with {starts} (x{times[starts] / times[1]:.1f}: {starts} starts and one anchor)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--starts", type=int, nargs="+", default=[1, 3, 5])
@@ -129,6 +146,7 @@ def main() -> None:
                 cells.append(f"{share:5.1f}% w {done:5.1f}% ok x{ratio:4.1f}")
             print(f"{name:9s} {mode:18s} {solver:12s} " + " ".join(f"{c:>22s}" for c in cells))
     print("cells: worse minimum among the successes, success rate, median time over one start's")
+    print(batch_ratio(max(args.starts)))
 
 
 if __name__ == "__main__":

@@ -111,3 +111,16 @@ def test_every_success_on_fig8_and_crlb_is_stationary_to_1e_6(solver):
             assert res.success, (name, mode, res.message)
             kkt = res.kkt
             assert kkt.stationarity <= 1e-6 and kkt.wrong_sign <= 1e-6 and not kkt.saddle, (name, mode, kkt)
+
+
+class Cliff(SaddleResiduals):
+    """The saddle's residuals, NaN for x0 > 0 (a difference point beyond a contact on a sensor)."""
+
+    def residuals_and_jacobian(self, x):
+        f, jac = super().residuals_and_jacobian(x)
+        return (f * np.nan, jac) if x[0] > 0.0 else (f, jac)
+
+
+def test_a_difference_point_with_nan_residuals_leaves_the_curvature_unjudged():
+    kkt = certify(Cliff(), np.zeros(4))
+    assert kkt.stationarity == 0.0 and np.isnan(kkt.curvature) and not kkt.saddle

@@ -151,8 +151,8 @@ def _curvature(problem, x, jac, scale, grads, nu, index) -> float:
         _, singular, vt = np.linalg.svd(a)
         rank = int(np.sum(singular > DEPENDENT_RTOL * max(float(singular.max(initial=0.0)), 1e-300)))
         basis = vt[rank:].T
-    if basis.shape[1] == 0:
-        return math.nan
+    if basis.shape[1] == 0 or not np.all(np.isfinite(hess)):
+        return math.nan     # nothing left to check, or a difference point where the residuals are not finite
     gauss = (jac * scale).T @ (jac * scale)
     top = float(np.max(np.abs(np.linalg.eigvalsh(basis.T @ gauss @ basis))))
     return float(np.linalg.eigvalsh(basis.T @ hess @ basis)[0]) / max(top, 1e-300)
