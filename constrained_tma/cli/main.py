@@ -106,8 +106,10 @@ def cmd_solve(args) -> int:
     for row in rows:
         print(f"{row['mode']}: {certificate_text(row)}")
         if row["starts"] > 1:
-            print(f"{row['mode']}: {row['starts']} starts, {row['minima']:.0f} distinct minima among the "
-                  f"successes (costs {row['minima_costs'] or 'none'})")
+            one = row["minima"] == 1
+            found, costs = ("1 minimum", "cost") if one else (f"{row['minima']:.0f} distinct minima", "costs")
+            print(f"{row['mode']}: {row['starts']} starts, {found} among the successes ({costs} "
+                  f"{row['minima_costs'] or 'none'})")
     for row in rows:
         if not row["success"]:
             print(f"{row['mode']}: {row['message']}")
