@@ -172,10 +172,11 @@ def certify(problem, x, multipliers: dict | None = None, source: str = "least sq
     scale, s = 1.0 / norms, max(1.0, float(np.linalg.norm(f)))
     gradient = jac.T @ f
     values = problem.constraint_values(x) if problem.bounds else np.zeros(0)
-    active = {i: side for i, side in _active_sides(problem, values).items()
-              if np.all(np.isfinite(problem.bounds[i].q.gradient(x)))}
+    sides = _active_sides(problem, values)
+    every = {i: np.asarray(problem.bounds[i].q.gradient(x), dtype=float) for i in sides}
+    active = {i: side for i, side in sides.items() if np.all(np.isfinite(every[i]))}
     index = list(active)
-    grads = [np.asarray(problem.bounds[i].q.gradient(x), dtype=float) for i in index]
+    grads = [every[i] for i in index]
     labels = [problem.bounds[i].label for i in index]
     if multipliers is not None and all(label in multipliers and math.isfinite(multipliers[label]) for label in labels):
         nu = np.array([float(multipliers[label]) for label in labels])
@@ -185,7 +186,7 @@ def certify(problem, x, multipliers: dict | None = None, source: str = "least sq
     weights = _weights(grads, scale, s)
     gaps = [abs(values[i] - (problem.bounds[i].upper if side == "upper" else problem.bounds[i].lower))
             / problem.bounds[i].scale for i, side in active.items()]
-    violation = problem.max_violation(x) if problem.bounds else 0.0
+    violation = problem.max_violation(x, problem.violations(x, values)) if problem.bounds else 0.0
     curvature = _curvature(problem, x, jac, scale, grads, nu, index)
     return Certificate(
         stationarity=float(np.max(np.abs(residual * scale)) / s), violation=float(violation),
