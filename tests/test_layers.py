@@ -43,6 +43,7 @@ DEFERRED = {
     (f"{PACKAGE}.study.executors", f"{PACKAGE}.solvers.gauss_newton.solver"): "numba: a worker's warm-up",
     (f"{PACKAGE}.cli.main", f"{PACKAGE}.figures"): "matplotlib: only the figure commands draw",
     (f"{PACKAGE}.cli.main", f"{PACKAGE}.report.report"): "matplotlib (the report links the figures)",
+    (f"{PACKAGE}.cli.benchmark", f"{PACKAGE}.report.benchmark"): "matplotlib: only ctma benchmark draws",
 }
 
 

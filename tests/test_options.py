@@ -33,27 +33,28 @@ BAD = {  # solver -> option -> bad values; every option of every solver's defaul
         "lambda_init": POSITIVE, "lambda_growth": FACTOR_AT_LEAST_ONE, "lambda_cap": FACTOR_AT_LEAST_ONE,
         "max_halvings": [-1, 2.5, True, "40", None], "slack": ["paper-ish", "", 1, None],
         "curvature": BOOL, "second_order_correction": BOOL, "feasibility_step": BOOL,
-        "kernel": ["numba", "", 1, None],
+        "kernel": ["numba", "", 1, None], "record": BOOL,
     },
     "ipopt": {
         "max_iterations": ITERATION_LIMIT, "tol": POSITIVE, "hessian": ["bfgs", "", 1, None],
-        "phase_one": BOOL,
+        "phase_one": BOOL, "record": BOOL,
     },
     "sqp-box": {
         "max_iterations": ITERATION_LIMIT, "tol": POSITIVE, "feas_rtol": POSITIVE,
         "initial_trust_radius": POSITIVE, "qp_options": ["tight", [("eps_abs", 1e-9)], 1],
-        "qp_solver": ["no-such-qp", "", 1],
+        "qp_solver": ["no-such-qp", "", 1], "record": BOOL,
     },
     "sqp-soc": {
         "max_iterations": ITERATION_LIMIT, "tol": POSITIVE, "feas_rtol": POSITIVE,
         "initial_trust_radius": POSITIVE, "qp_options": ["tight", [("eps_abs", 1e-9)], 1],
-        "via": ["mosek", "", 1, None],
+        "via": ["mosek", "", 1, None], "record": BOOL,
     },
     "scipy-lsq": {
         "max_iterations": ITERATION_LIMIT, "method": ["newton", "", 1, None], "ftol": POSITIVE,
         "xtol": POSITIVE, "gtol": POSITIVE, "x_scale": ["auto", -1.0, 0.0, [1.0, 2.0, 3.0], [1.0, math.nan]],
+        "record": BOOL,
     },
-    "scipy-slsqp": {"max_iterations": ITERATION_LIMIT, "ftol": POSITIVE},
+    "scipy-slsqp": {"max_iterations": ITERATION_LIMIT, "ftol": POSITIVE, "record": BOOL},
 }
 
 # The front door refuses max_iterations itself before check() (constrained_tma/dispatch.py,
@@ -122,7 +123,8 @@ def test_one_iteration_stops_at_the_limit(solver, mode, fig6):
 # For each option a value that changes the Result on figure 7a's hardest point (rotation
 # theta0 = 0.005 rad, f_n = 1, the speed equality; scipy-lsq unconstrained) against the
 # defaults: an option that a solver accepted and ignored would give the same Result and fail
-# here. (max_iterations: test_one_iteration_stops_at_the_limit.) gtol of scipy-lsq is absolute
+# here. (max_iterations: test_one_iteration_stops_at_the_limit; record, which adds
+# extras["history"] and changes nothing else: tests/test_record.py.) gtol of scipy-lsq is absolute
 # on the gradient J^T f, ~7 at the default's optimum here: a value above that stops sooner.
 EFFECT = {
     "gauss-newton": {"rtol": 1e-2, "xtol": 1e-2, "feas_rtol": 1e-2, "lambda_init": 1e-6, "lambda_growth": 2.0,
@@ -149,7 +151,7 @@ def _outcome(result):
 
 def test_every_option_has_an_effect_case():
     for name in solvers.names():
-        assert set(EFFECT[name]) == set(solvers.get_solver(name).defaults) - {"max_iterations"}, name
+        assert set(EFFECT[name]) == set(solvers.get_solver(name).defaults) - {"max_iterations", "record"}, name
 
 
 @pytest.mark.parametrize("solver, option", [solver_param(s, o) for s in EFFECT for o in EFFECT[s]])

@@ -1,4 +1,5 @@
-"""The ``ctma`` command: scenarios, solvers, solve, sweep, figure, compare, reproduce (and ``--version``).
+"""The ``ctma`` command: scenarios, solvers, solve, sweep, figure, compare, reproduce, benchmark, hard-set
+(:mod:`constrained_tma.cli.benchmark`) and ``--version``.
 
 Bad input (an unknown scenario, solver or figure, a malformed scenario file, an unreachable
 Dask scheduler, an output that holds another set-up or is not a sweep table, an output path
@@ -41,6 +42,7 @@ from ..study.executors import cores
 from ..study.outputs import OutputError, make_folder
 from ..study.storage import check_output, read_table
 from . import options as cli_options
+from .benchmark import add_benchmark_commands
 from .inputs import (DEFAULT_SOLVER, QUICK_FREQUENCIES, QUICK_RUNS, default_out, executor_of, figure_out, run_sweep,
                      scenario_of, solver_names, starts_samples, usable_solvers)
 from .options import (EXIT_USAGE, add_executor_arguments, add_option_argument, add_quick_argument, add_solver_argument,
@@ -368,6 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_quick_argument(p, QUICK_FREQUENCIES, QUICK_RUNS)
     add_executor_arguments(p)
     p.set_defaults(handler=cmd_reproduce)
+    add_benchmark_commands(sub)
     parser.commands = list(sub.choices)  # for the one-line refusal of no command
     return parser
 

@@ -50,7 +50,7 @@ from ..study import harness
 from ..study.executors import DEFAULT_DASK_TIMEOUT_S
 from ..study.storage import StoreError, read_provenance, read_table
 
-__all__ = ["Terminated", "add_executor_arguments", "add_option_argument", "add_quick_argument",
+__all__ = ["Terminated", "add_executor_arguments", "checked_options", "add_option_argument", "add_quick_argument",
            "add_solver_argument", "check_frequency", "dask_timeout", "finite_float", "frequency", "nonempty_path",
            "nonnegative_float", "nonnegative_int", "option_pair", "positive_float", "positive_int", "read_sweep_table",
            "run_command", "safe_file_stem", "say", "solver_list", "solver_options", "solver_options_of",
@@ -264,6 +264,18 @@ def say(message: str) -> None:
     print(" ".join(str(message).split()), file=sys.stderr)
 
 
+def checked_options(pairs, solvers) -> dict:
+    """``--option`` pairs as solver -> options (:func:`solver_options`), each solver's checked by
+    the front door's rules (``resolve_options``) before anything runs."""
+    options = solver_options(pairs, {name: get_solver(name).defaults for name in solvers})
+    for name, opts in options.items():
+        try:
+            resolve_options(get_solver(name), opts)
+        except ValueError as exc:
+            raise ValueError(f"--option for {name}: {exc}") from None
+    return options
+
+
 def solver_options_of(args, scenario, solvers) -> dict:
     """``--option`` pairs -> solver -> options, refused before solving if no selected solver has
     one, if a value has the wrong type, or if a solver's ``check()`` refuses a value (a mode it
@@ -271,12 +283,7 @@ def solver_options_of(args, scenario, solvers) -> dict:
     if not getattr(args, "option", None):
         return {}
     solvers = harness.check_solvers(solvers, {})
-    options = solver_options(args.option, {name: get_solver(name).defaults for name in solvers})
-    for name, opts in options.items():
-        try:
-            resolve_options(get_solver(name), opts)
-        except ValueError as exc:
-            raise ValueError(f"--option for {name}: {exc}") from None
+    options = checked_options(args.option, solvers)
     before = harness.unsupported(scenario, solvers)
     for (solver, mode), reason in harness.unsupported(scenario, solvers, options).items():
         if (solver, mode) not in before:

@@ -73,7 +73,7 @@ def panel_figure(rows: pd.DataFrame, solvers, draw_one) -> Figure:
             ax.tick_params(labelleft=False)
     for _, ax, _ in drawn[1:]:
         ax.sharey(first)
-    lo, hi = min(l[0] for l in limits), max(l[1] for l in limits)
+    lo, hi = min(lim[0] for lim in limits), max(lim[1] for lim in limits)
     first.set_ylim(lo, hi)
     if any(panel.exact for _, _, panel in drawn):
         floor = axis_floor([v for _, _, panel in drawn for v in panel.values])

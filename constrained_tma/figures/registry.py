@@ -64,7 +64,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from pathlib import Path
 
 import pandas as pd
 from matplotlib.figure import Figure

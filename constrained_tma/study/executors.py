@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 
-__all__ = ["DaskExecutor", "Executor", "ExecutorError", "ProcessExecutor", "SerialExecutor", "make_executor"]
+__all__ = ["DaskExecutor", "Executor", "ExecutorError", "ProcessExecutor", "SerialExecutor", "drive", "make_executor"]
 
 DEFAULT_DASK_TIMEOUT_S = 5.0
 PARENT_POLL_S = 1.0  # how often a pool process checks that its parent is still alive
@@ -223,3 +223,20 @@ def make_executor(workers: int | None = None, dask: str | None = None,
         return DaskExecutor(dask, workers=workers, timeout=timeout)
     workers = _worker_count(workers)
     return SerialExecutor() if workers == 1 else ProcessExecutor(workers)
+
+
+def drive(executor: Executor, fn: Callable, batches, write: Callable, *, total: int, initial: int, desc: str,
+          progress: bool | None = None, count: Callable = len, unit: str = "task") -> None:
+    """Run ``fn`` over ``batches`` on ``executor``, handing each batch's rows to ``write`` as it
+    finishes, with a tqdm bar (``total`` of ``count(rows)`` units, ``initial`` of them done before;
+    shown on stderr when it is a terminal unless ``progress`` says otherwise)."""
+    import sys
+
+    from tqdm import tqdm
+
+    show = sys.stderr.isatty() if progress is None else progress
+    with tqdm(total=total, initial=initial, desc=desc, unit=unit, disable=not show, dynamic_ncols=True,
+              file=sys.stderr) as bar:
+        for rows in executor.map_unordered(fn, batches):
+            write(rows)
+            bar.update(count(rows))

@@ -36,7 +36,6 @@ which is the batch's time per problem); the other solvers' tasks one at a time.
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
@@ -49,7 +48,7 @@ from ..dispatch import solve
 from ..model.result import Result
 from ..numerics.failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS
 from ..scenario import Scenario, load_scenario
-from .executors import Executor, SerialExecutor
+from .executors import Executor, SerialExecutor, drive
 from .rows import describe_constraints, noise_level, row, turn
 from .storage import KEY, TABLE_VERSION, TableStore, to_frame
 
@@ -338,8 +337,6 @@ def sweep(scenario: Scenario | str, solvers: Sequence[str] = ("gauss-newton",), 
 
 def _run(scenario: Scenario, solvers, options, skip, done: set, executor: Executor, batch: int | None,
          progress: bool | None, write: Callable[[list[dict]], object]) -> None:
-    from tqdm import tqdm
-
     points = plan(scenario, solvers, done, skip)
     size = batch or batch_size(len(points), executor.workers)
     if size < 1:
@@ -347,12 +344,8 @@ def _run(scenario: Scenario, solvers, options, skip, done: set, executor: Execut
     batches = [Batch(scenario, tuple(points[i:i + size]), options) for i in range(0, len(points), size)]
     total = len(task_keys(scenario, solvers, skip))
     pending = sum(len(point.tasks) for point in points)
-    show = sys.stderr.isatty() if progress is None else progress
-    with tqdm(total=total, initial=total - pending, desc=scenario.name, unit="task", disable=not show,
-              dynamic_ncols=True, file=sys.stderr) as bar:
-        for rows in executor.map_unordered(run_batch, batches):
-            write(rows)
-            bar.update(len(rows))
+    drive(executor, run_batch, batches, write, total=total, initial=total - pending, desc=scenario.name,
+          progress=progress)
 
 
 def sort_table(table: pd.DataFrame, scenario: Scenario | None = None) -> pd.DataFrame:

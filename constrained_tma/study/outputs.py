@@ -1,6 +1,7 @@
 """Output paths: the folder a file goes in, checked before anything is written; the temporary
-names of atomic writes (so a rerun can find what a killed write left); and what an existing
-output is: a sweep table of this toolkit (its provenance, :mod:`constrained_tma.study.storage`) or not.
+names of atomic writes (so a rerun can find what a killed write left); what an existing
+output is: a sweep table of this toolkit (its provenance, :mod:`constrained_tma.study.storage`) or not;
+and how two provenances compare (:func:`canonical`, :func:`first_difference`).
 
 Every refusal is an :class:`OutputError` (a ValueError) whose one line names the file it was
 for and says what is wrong with which path: a folder that cannot be created, a path on the way
@@ -14,8 +15,8 @@ import os
 import re
 from pathlib import Path
 
-__all__ = ["METADATA_KEY", "PROVENANCE", "OutputError", "check_folder", "foreign", "make_folder",
-           "metadata_provenance", "read_provenance", "temporaries", "temporary_name"]
+__all__ = ["METADATA_KEY", "PROVENANCE", "OutputError", "canonical", "check_folder", "first_difference", "foreign",
+           "make_folder", "metadata_provenance", "read_provenance", "temporaries", "temporary_name"]
 
 PROVENANCE = "provenance.json"  # in a store's parts folder
 METADATA_KEY = b"constrained_tma.provenance"  # in a .parquet table's metadata
@@ -108,3 +109,25 @@ def foreign(out: Path, key) -> str | None:
         return "not the sweep table's columns"
     record = out.with_name(out.name + ".parts") / PROVENANCE
     return None if record.is_file() else f"no {record} beside it"
+
+
+def canonical(data) -> object:
+    """JSON round trip: tuples become lists and floats keep their bits, so dicts compare as stored."""
+    return json.loads(json.dumps(data))
+
+
+def first_difference(stored, current, path: str = "") -> str:
+    """Where two JSON-like values first differ, as ``path: stored -> current``."""
+    if isinstance(stored, dict) and isinstance(current, dict):
+        for key in sorted(set(stored) | set(current)):
+            if stored.get(key, "<absent>") != current.get(key, "<absent>"):
+                return first_difference(stored.get(key, "<absent>"), current.get(key, "<absent>"),
+                                         f"{path}.{key}" if path else key)
+    if isinstance(stored, list) and isinstance(current, list) and len(stored) == len(current):
+        for i, (a, b) in enumerate(zip(stored, current)):
+            if a != b:
+                return first_difference(a, b, f"{path}[{i}]")
+    def short(value):
+        text = json.dumps(value)
+        return text if len(text) <= 60 else text[:57] + "..."
+    return f"{path or 'value'}: {short(stored)} -> {short(current)}"

@@ -20,7 +20,7 @@ from ..metrics import PARAMETERS, is_mirror, known_side_state, polar_errors, pol
 from ..model.certificate import MEASURES
 from ..model.result import Result, Status
 
-__all__ = ["describe_constraints", "noise_level", "row", "turn"]
+__all__ = ["describe_constraints", "geometry_columns", "noise_level", "outcome_columns", "row", "turn"]
 
 _NAN4 = np.full(4, np.nan)
 # Parameters that depend on the reference time; the table has them at t = 0 and at the end.
@@ -35,7 +35,7 @@ def _finite(x) -> bool:
     return bool(np.all(np.isfinite(x)))
 
 
-def _geometry_columns(x, truth, problem) -> dict:
+def geometry_columns(x, truth, problem) -> dict:
     """Estimate and truth as state and polar columns, signed errors (range and bearing at t = 0
     and at the last sample, ``*_end``) and the mirror flag."""
     have_x, have_truth = problem is not None and _finite(x), problem is not None and _finite(truth)
@@ -76,7 +76,7 @@ def _certificate_columns(result: Result | None) -> dict:
             "minima_costs": " ".join(f"{c:.10g}" for c in starts.get("costs", ()))}
 
 
-def _outcome_columns(result: Result | None, message: str) -> dict:
+def outcome_columns(result: Result | None, message: str) -> dict:
     if result is None:  # refused or raised: nothing was solved
         return {"success": False, "status": Status.SOLVER_ERROR.name, "message": message,
                 "iterations": 0, "evaluations": 0, "solve_time": math.nan, "cost": math.nan,
@@ -121,4 +121,4 @@ def row(scenario, point, seed: int, mode: str, solver: str, case, result: Result
             "seed": seed,
             "phase_deg": case.phase_deg if case is not None else math.nan,
             "speed_min": bounds[0], "speed_max": bounds[1], "constraints": describe_constraints(problem),
-            **_outcome_columns(result, message), **_geometry_columns(x, truth, problem)}
+            **outcome_columns(result, message), **geometry_columns(x, truth, problem)}

@@ -62,8 +62,8 @@ import pandas as pd
 
 from ..model.certificate import MEASURES
 from ..model.constraints import Constraint, speed
-from .outputs import (METADATA_KEY, PROVENANCE, OutputError, check_folder, foreign, make_folder, metadata_provenance,
-                      read_provenance, temporaries, temporary_name)
+from .outputs import (METADATA_KEY, PROVENANCE, OutputError, canonical, check_folder, first_difference, foreign,
+                      make_folder, metadata_provenance, read_provenance, temporaries, temporary_name)
 
 __all__ = ["COLUMNS", "KEY", "TABLE_VERSION", "StoreError", "TableStore", "check_output", "read_provenance",
            "read_table", "to_frame", "write_table"]
@@ -124,28 +124,6 @@ def _speed_constraints(speed_min: pd.Series, speed_max: pd.Series) -> list[str]:
             for lo, hi in zip(speed_min.astype(float), speed_max.astype(float))]
 
 
-def _canonical(data) -> object:
-    """JSON round trip: tuples become lists and floats keep their bits, so dicts compare as stored."""
-    return json.loads(json.dumps(data))
-
-
-def _first_difference(stored, current, path: str = "") -> str:
-    """Where two JSON-like values first differ, as ``path: stored -> current``."""
-    if isinstance(stored, dict) and isinstance(current, dict):
-        for key in sorted(set(stored) | set(current)):
-            if stored.get(key, "<absent>") != current.get(key, "<absent>"):
-                return _first_difference(stored.get(key, "<absent>"), current.get(key, "<absent>"),
-                                         f"{path}.{key}" if path else key)
-    if isinstance(stored, list) and isinstance(current, list) and len(stored) == len(current):
-        for i, (a, b) in enumerate(zip(stored, current)):
-            if a != b:
-                return _first_difference(a, b, f"{path}[{i}]")
-    def short(value):
-        text = json.dumps(value)
-        return text if len(text) <= 60 else text[:57] + "..."
-    return f"{path or 'value'}: {short(stored)} -> {short(current)}"
-
-
 def _replace_atomically(path: Path, write) -> Path:
     """Write through ``write(tmp_path)`` and rename onto ``path``: readers see all or nothing."""
     tmp = temporary_name(path)
@@ -180,30 +158,31 @@ def write_table(frame: pd.DataFrame, path: str | Path, provenance: dict | None =
     raise StoreError(f"{path}: a sweep table must end in {' or '.join(SUFFIXES)}")
 
 
-def read_table(path: str | Path) -> pd.DataFrame:
-    """Read a sweep table: a ``.parquet`` or ``.csv`` file, or a store's ``.parts`` directory."""
+def read_table(path: str | Path, frame=to_frame) -> pd.DataFrame:
+    """Read a sweep table: a ``.parquet`` or ``.csv`` file, or a store's ``.parts`` directory;
+    ``frame`` gives the rows their columns (another table's, e.g. the benchmark's)."""
     path = Path(path)
     if path.is_dir():
         parts = sorted(path.glob("part-*.parquet"))
         if not parts:
             raise StoreError(f"{path}: no sweep table parts in this directory")
-        return to_frame(pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True))
+        return frame(pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True))
     if not path.is_file():
         raise StoreError(f"{path}: no such sweep table")
     if path.suffix == ".parquet":
-        return to_frame(pd.read_parquet(path))
+        return frame(pd.read_parquet(path))
     if path.suffix == ".csv":
         # pandas < 3 parses floats to "high" precision by default, not bit for bit.
         exact = {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
-        return to_frame(pd.read_csv(path, **exact))
+        return frame(pd.read_csv(path, **exact))
     raise StoreError(f"{path}: a sweep table must end in {' or '.join(SUFFIXES)}")
 
 
-def _check_existing(out: Path) -> None:
+def _check_existing(out: Path, key=KEY) -> None:
     """Refuse a wrong suffix, or an existing ``out`` that is not a sweep table of this toolkit."""
     if out.suffix not in SUFFIXES:
         raise StoreError(f"{out}: the output must end in {' or '.join(SUFFIXES)}")
-    why = foreign(out, KEY) if os.path.lexists(out) else None
+    why = foreign(out, key) if os.path.lexists(out) else None
     if why is not None:
         raise StoreError(f"{out}: not a sweep table of this toolkit ({why}), so it will not be overwritten; "
                          "use another output, or remove it")
@@ -218,17 +197,17 @@ def check_output(out: str | Path) -> None:
     check_folder(out.with_name(out.name + ".parts"), out)
 
 
-def _keys(frame: pd.DataFrame) -> set[tuple]:
-    return set(zip(*(frame[k].tolist() for k in KEY)))
+def _keys(frame: pd.DataFrame, key=KEY) -> set[tuple]:
+    return set(zip(*(frame[k].tolist() for k in key)))
 
 
-def _latest(*frames: pd.DataFrame) -> pd.DataFrame:
-    """The rows of ``frames`` in order, a key's last row kept."""
+def _latest(*frames: pd.DataFrame, key=KEY, columns=to_frame) -> pd.DataFrame:
+    """The rows of ``frames`` in order, a key's last row kept (``columns``: the table's frame function)."""
     frames = [f for f in frames if len(f)]
     if not frames:
-        return to_frame([])
-    frame = to_frame(pd.concat(frames, ignore_index=True))
-    return frame.drop_duplicates(list(KEY), keep="last").reset_index(drop=True)
+        return columns([])
+    frame = columns(pd.concat(frames, ignore_index=True))
+    return frame.drop_duplicates(list(key), keep="last").reset_index(drop=True)
 
 
 class TableStore:
@@ -237,15 +216,16 @@ class TableStore:
     Use as a context manager: entering checks the output and the provenance (or records it for
     a new store), takes an exclusive lock so two sweeps never write one store, and removes
     leftover temporary files. :meth:`finished` tells, reading only, whether there is anything
-    left to do.
+    left to do. ``key`` and ``frame`` (the columns' function, :func:`to_frame`) make it the store
+    of another table: the benchmark's (:mod:`constrained_tma.study.benchmark`).
     """
 
-    def __init__(self, out: str | Path, provenance: dict):
-        self.out = Path(out)
+    def __init__(self, out: str | Path, provenance: dict, key=KEY, frame=to_frame):
+        self.out, self.key, self.frame = Path(out), tuple(key), frame
         if self.out.suffix not in SUFFIXES:
             raise StoreError(f"{self.out}: the output must end in {' or '.join(SUFFIXES)}")
         self.parts_dir = self.out.with_name(self.out.name + ".parts")
-        self.provenance = _canonical(provenance)
+        self.provenance = canonical(provenance)
         self._lock = None
 
     # -- opening ----------------------------------------------------------------------------
@@ -275,10 +255,10 @@ class TableStore:
         if self.out.suffix == ".parquet" and os.path.lexists(self.parts_dir):
             return None
         table, parts = self._table_rows(), self._part_rows()
-        held = _keys(table)
-        if not set(keys) <= held or not _keys(parts) <= held:
+        held = _keys(table, self.key)
+        if not set(keys) <= held or not _keys(parts, self.key) <= held:
             return None
-        return _latest(table, parts)
+        return _latest(table, parts, key=self.key, columns=self.frame)
 
     def _acquire_lock(self) -> None:
         make_folder(self.parts_dir, self.out)
@@ -323,13 +303,13 @@ class TableStore:
                 f"scale); re-run into another output, or {self._start_over()}")
         if stored != self.provenance:
             raise StoreError(
-                f"{self.out}: holds rows of a different set-up ({_first_difference(stored, self.provenance)}); "
+                f"{self.out}: holds rows of a different set-up ({first_difference(stored, self.provenance)}); "
                 f"use another output, or {self._start_over()}")
 
     def _check_read_only(self, folder: bool = True) -> None:
         """The output (an existing file must be a sweep table of this toolkit, the folder
         writable unless ``folder`` is False) and every provenance recorded under it; writes nothing."""
-        _check_existing(self.out)
+        _check_existing(self.out, self.key)
         if folder:
             check_folder(self.out.parent, self.out)
             check_folder(self.parts_dir, self.out)
@@ -356,27 +336,27 @@ class TableStore:
         return sorted(self.parts_dir.glob("part-*.parquet"))
 
     def _table_rows(self) -> pd.DataFrame:
-        return read_table(self.out) if self.out.is_file() else to_frame([])
+        return read_table(self.out, self.frame) if self.out.is_file() else self.frame([])
 
     def _part_rows(self) -> pd.DataFrame:
         parts = self.parts()
-        return to_frame(pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)) if parts else to_frame([])
+        return self.frame(pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)) if parts else self.frame([])
 
     def read(self) -> pd.DataFrame:
         """Every row written so far: the table's (a finished sweep's), then the parts' (a key's
         latest row is kept: a part's over the table's, a later part's over an earlier one's)."""
-        return _latest(self._table_rows(), self._part_rows())
+        return _latest(self._table_rows(), self._part_rows(), key=self.key, columns=self.frame)
 
     def done_keys(self) -> set[tuple]:
         """Keys of the finished tasks."""
-        return _keys(self.read())
+        return _keys(self.read(), self.key)
 
     def append(self, rows: list[dict]) -> Path | None:
         """Write one batch's rows as a new part, atomically."""
         if not rows:
             return None
         name = f"part-{time.time_ns():020d}-{os.getpid()}.parquet"
-        return _write_parquet(to_frame(rows), self.parts_dir / name)
+        return _write_parquet(self.frame(rows), self.parts_dir / name)
 
     def write_table(self, frame: pd.DataFrame) -> Path:
         """Write ``frame`` (normally :meth:`read`, sorted: the finished sweep) as the output table.

@@ -87,17 +87,17 @@ def run(problems, x0, options) -> list[Outcome]:
     callbacks = any(_code(bound) == USER for bound in problems[0].bounds)
     with user_functionals(problems) if callbacks else nullcontext(0) as token:
         data, constraints = pack(problems, token)
-        x, counts, lam, lam0, values, f = solve_stack(np.asarray(x0, dtype=float), data, constraints, options,
+        x, counts, lam, lam0, values, f, path = solve_stack(np.asarray(x0, dtype=float), data, constraints, options,
                                                       interpreted=options["kernel"] == "python")
     lower, upper, scale = constraints[6:9]
     with np.errstate(invalid="ignore"):     # q on a bound to ON_BOUND_RTOL of its scale
         on_bound = np.minimum(np.abs(values - lower), np.abs(values - upper)) <= ON_BOUND_RTOL * scale
     costs = np.matmul(f[:, None, :], f[:, :, None])[:, 0, 0]     # f @ f, the scalar @'s BLAS dot
-    return [_outcome(problem, x[p], counts[p], lam[p], lam0[p], on_bound[p], costs[p], options)
+    return [_outcome(problem, x[p], counts[p], lam[p], lam0[p], on_bound[p], costs[p], options, path[p])
             for p, problem in enumerate(problems)]
 
 
-def _outcome(problem, x, counts, lam, lam0, on_bound, cost, options) -> Outcome:
+def _outcome(problem, x, counts, lam, lam0, on_bound, cost, options, path) -> Outcome:
     """The Outcome and extras of one problem from the loop's arrays."""
     count = dict(zip(COUNTS, counts.tolist()))
     labels = [b.label for b in problem.bounds]
@@ -110,6 +110,9 @@ def _outcome(problem, x, counts, lam, lam0, on_bound, cost, options) -> Outcome:
               "callbacks": callbacks(problem)}
     if count["detail"]:
         extras["detail"] = DETAIL[count["detail"]].format(max_halvings=options["max_halvings"])
+    if options.get("record"):   # the compiled loop reads no clock: NaN times (docs/solvers.md, record)
+        rows = path[:count["iterations"] + 1].copy()
+        extras["history"] = {"x": rows, "time": np.full(rows.shape[0], np.nan)}
     return Outcome(x=x.copy(), status=_STATUS[count["status"]], iterations=count["iterations"],
                    evaluations=count["evaluations"], extras=extras, cost=float(cost))   # cost: problem.cost(x)
 

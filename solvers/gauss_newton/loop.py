@@ -206,10 +206,29 @@ def _grow(p, cons, lam, lam0, values, opts):  # pragma: no cover - compiled
 
 
 @njit(**JIT)
-def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values, out_f):  # pragma: no cover
+def _keep(path, k, x):  # pragma: no cover - compiled
+    """With ``record`` (a path with rows), x into row k of the path."""
+    if path.shape[0] > 0:
+        for c in range(4):
+            path[k, c] = x[c]
+
+
+@njit(**JIT)
+def _write(p, x, values, data, out_x, out_values, out_f):  # pragma: no cover - compiled
+    """x, the q_i at x and ``Problem.residuals(x)`` into the stack's output rows."""
+    for c in range(4):
+        out_x[c] = x[c]
+    for i in range(values.shape[0]):
+        out_values[i] = values[i]
+    numpy_residuals(p, x, data, out_f)
+
+
+@njit(**JIT)
+def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values, out_f, path):  # pragma: no cover
     """The loop of problem p from start: x into out_x; :data:`COUNTS` into counts; lambda and its
     start into lam, lam0, the q_i at x into out_values, ``Problem.residuals(x)`` into out_f (rows
-    of the stack's arrays)."""
+    of the stack's arrays); with ``record`` the start and each accepted iterate into path's rows
+    (the last, ``iterations``, is the returned x: after the feasibility step)."""
     max_iterations, rtol, xtol, feas_rtol = opts[0], opts[1], opts[2], opts[3]
     paper, curvature, feasibility = opts[8], opts[9], opts[11]
     m, rows_data = cons[0].shape[0], 2 * data[0].shape[1]
@@ -225,6 +244,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
     iterations, curved, status, detail = np.int64(0), np.int64(0), _MAX_ITERATIONS, np.int64(0)
     _values(p, cons, x, values)
     feasible = _feasible(p, cons, values, feas_rtol)
+    _keep(path, 0, x)
 
     while iterations < max_iterations:
         data_cost, ok = cost_and_check(fj, rows_data)     # f @ f, and no NaN or inf in [J | f]
@@ -263,6 +283,7 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
         for c in range(4):
             moved += (trial[c] - x[c]) * (trial[c] - x[c])
             x[c] = trial[c]
+        _keep(path, iterations, x)
         fj, fj_t = fj_t, fj
         values, trial_values = trial_values, values
         feasible = _feasible(p, cons, values, feas_rtol)
@@ -278,19 +299,16 @@ def _solve_one(p, start, data, cons, opts, out_x, counts, lam, lam0, out_values,
 
     stepped = status == _SUCCESS and feasibility and m > 0 and \
         feasibility_step(p, cons, data, x, values, fj, rows_data, FEASIBLE_STEP_RTOL)
-    for c in range(4):
-        out_x[c] = x[c]
-    for i in range(m):
-        out_values[i] = values[i]
-    numpy_residuals(p, x, data, out_f)
+    _keep(path, iterations, x)
+    _write(p, x, values, data, out_x, out_values, out_f)
     counts[0], counts[1], counts[2], counts[3] = status, detail, iterations, counters[0]
     counts[4], counts[5], counts[6], counts[7] = counters[1], counters[2], curved, stepped
 
 
 @njit(**JIT)
-def _solve_all(x0, data, cons, opts, out_x, counts, lam, lam0, values, f):  # pragma: no cover
+def _solve_all(x0, data, cons, opts, out_x, counts, lam, lam0, values, f, path):  # pragma: no cover
     for p in range(x0.shape[0]):
-        _solve_one(p, x0[p], data, cons, opts, out_x[p], counts[p], lam[p], lam0[p], values[p], f[p])
+        _solve_one(p, x0[p], data, cons, opts, out_x[p], counts[p], lam[p], lam0[p], values[p], f[p], path[p])
 
 
 def solve_stack(x0, data, cons, options, interpreted: bool = False):
@@ -300,8 +318,9 @@ def solve_stack(x0, data, cons, options, interpreted: bool = False):
     kinds (m,) (indices into ``kernels.KINDS``), M (B, m, 2, 4), c (B, m, 2),
     centre, its cosine and sine, lower, upper, scale (B, m), equality flags (B, m) and the token
     of the user-written functionals (0: none). Returns x (B, 4), counts (B, :data:`COUNTS`),
-    lambda and its start (B, m), the q_i at x (B, m) and ``Problem.residuals`` at x (B, 2N),
-    bit for bit."""
+    lambda and its start (B, m), the q_i at x (B, m), ``Problem.residuals`` at x (B, 2N),
+    bit for bit, and the path (B, max_iterations + 1, 4) with ``options["record"]``, else
+    (B, 0, 4): rows 0 .. iterations of a problem are its start and iterates (the last the returned x)."""
     size, m = x0.shape[0], cons[0].shape[0]
     opts = (int(options["max_iterations"]), float(options["rtol"]), float(options["xtol"]),
             float(options["feas_rtol"]), int(options["max_halvings"]), float(options["lambda_init"]),
@@ -311,11 +330,12 @@ def solve_stack(x0, data, cons, options, interpreted: bool = False):
     out_x, counts = np.empty((size, 4)), np.zeros((size, len(COUNTS)), dtype=np.int64)
     lam, lam0, values = np.zeros((size, m)), np.zeros((size, m)), np.zeros((size, m))
     f = np.empty((size, 2 * data[0].shape[1]))
+    path = np.full((size, int(options["max_iterations"]) + 1 if options.get("record") else 0, 4), np.nan)
     x0 = np.ascontiguousarray(x0, dtype=float)
     if not interpreted:
-        _solve_all(x0, data, cons, opts, out_x, counts, lam, lam0, values, f)
-        return out_x, counts, lam, lam0, values, f
+        _solve_all(x0, data, cons, opts, out_x, counts, lam, lam0, values, f, path)
+        return out_x, counts, lam, lam0, values, f, path
     loop = getattr(_solve_one, "py_func", _solve_one)     # a plain function under NUMBA_DISABLE_JIT=1
     for p in range(size):
-        loop(p, x0[p], data, cons, opts, out_x[p], counts[p], lam[p], lam0[p], values[p], f[p])
-    return out_x, counts, lam, lam0, values, f
+        loop(p, x0[p], data, cons, opts, out_x[p], counts[p], lam[p], lam0[p], values[p], f[p], path[p])
+    return out_x, counts, lam, lam0, values, f, path

@@ -98,7 +98,8 @@ evaluations (each trial point of the halving, plus the start). ``extras``: ``lam
 largest multiplier weight), ``lambdas`` (per label), ``lambda_initial`` (per label),
 ``halvings``, ``active`` (labels of the constraints on a bound at the end), ``bound_active``
 (any), ``curvature_rows`` (iterations that used them), ``corrections``, ``feasibility_step``
-(whether it moved x), ``kernel``.
+(whether it moved x), ``kernel``; with ``record=True`` ``history`` (the start and each accepted
+iterate, the last the returned x; no clock in compiled code, so its times are NaN: docs/solvers.md).
 """
 
 from __future__ import annotations
@@ -110,7 +111,7 @@ from . import batch as gauss_newton_batch
 
 SLACKS = ("single-root", "paper")
 KERNELS = ("compiled", "python")
-_BOOLEANS = ("curvature", "second_order_correction", "feasibility_step")
+_BOOLEANS = ("curvature", "second_order_correction", "feasibility_step", "record")
 
 
 def _positive_number(name: str, value, minimum: float = 0.0, strict: bool = True) -> None:
@@ -142,6 +143,7 @@ class GaussNewton(Solver):
         "second_order_correction": True,
         "feasibility_step": True,
         "kernel": "compiled",
+        "record": False,
     }
 
     def check(self, problem, options) -> None:

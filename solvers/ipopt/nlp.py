@@ -9,9 +9,10 @@ Build once, solve many
     samples N, on the *form* of every bound in order (its kind's rows, ``kind.form(bound)``:
     norm, linear, wedge, half-plane, ray, arc, free for the built-in kinds, the angle's by its
     arc's width class), and on the
-    options baked into the instance (``hessian``, ``tol``, ``max_iterations``, and whether it
-    stops at the round-off floor: phase two has its own instance of the same NLP); that tuple
-    is the cache key. Everything else enters per solve: measured delays, assumed sensor
+    options baked into the instance (``hessian``, ``tol``, ``max_iterations``, whether it
+    stops at the round-off floor: phase two has its own instance of the same NLP, and whether
+    it records its iterates, ``record``: :mod:`~constrained_tma.solvers.ipopt.record`); that
+    tuple is the cache key. Everything else enters per solve: measured delays, assumed sensor
     positions (N, 3, 2), sample times, sigma and sound speed, and for every bound its
     ``q.matrix`` (column-scaled), ``q.offset``, centre or arc ends (as cosines and sines) and
     scale, in the parameter vector ``p``; the row bounds as ``lbg``/``ubg``. Which sides of
@@ -111,6 +112,7 @@ from constrained_tma.numerics.failures import CompiledPathWarning
 from constrained_tma.numerics.jit import cache_root
 
 from .. import bound_forms as forms
+from .record import Recorder
 
 # IPOPT's acceptable-level test made a stop at the round-off floor (module docstring, Stopping at
 # the floor): two consecutive iterations whose objective changed by less than 1e-12 relative
@@ -125,6 +127,7 @@ PHASE_ONE_OPTIONS = {"ipopt.barrier_tol_factor": 100.0}
 _CACHE: dict[tuple, tuple[ca.Function, threading.Lock]] = {}
 _CACHE_LOCK = threading.Lock()
 _BUILDS = 0
+_RECORDERS: list[Recorder] = []   # every recording instance's callback, kept alive with the process
 
 
 def build_count() -> int:
@@ -203,7 +206,7 @@ def _rows(z, p, samples: int, shape: tuple) -> list:
 
 
 def _build(samples: int, shape: tuple, hessian: str, tol: float, max_iterations: int,
-           floor: bool, phase_one: bool) -> ca.Function:
+           floor: bool, phase_one: bool, record: bool) -> ca.Function:
     z = ca.SX.sym("z", 4)
     p = ca.SX.sym("p", 9 * samples + 2 + sum(forms.block_size(f) for f in shape))
     f = _residuals(z, p, samples)
@@ -241,7 +244,10 @@ def _build(samples: int, shape: tuple, hessian: str, tol: float, max_iterations:
                                           ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
     tags = ("".join(filter(str.isalnum, f.name)) for f in shape)
     name = "_".join(["ctma_ipopt", str(samples), *tags, *(["floor"] if floor else []),
-                     *(["one"] if phase_one else [])])
+                     *(["one"] if phase_one else []), *(["record"] if record else [])])
+    if record:   # IPOPT's iterates to the solve's History (:mod:`.record`)
+        _RECORDERS.append(Recorder(f"{name}_callback"))
+        options["iteration_callback"] = _RECORDERS[-1]
     solver = ca.nlpsol(name, "ipopt", nlp, options)
     if compile_requested():
         compiled = _compiled(solver, nlp, options)
@@ -296,10 +302,11 @@ def _instance(samples: int, shape: tuple, options: dict, floor: bool = False,
               phase_one: bool = False) -> tuple[ca.Function, threading.Lock, str]:
     """The cached IPOPT instance of this key, its lock and its kernel (``"casadi-c"``: the
     compiled library, ``"casadi-sx"``: CasADi's SX virtual machine); ``floor``: with
-    :data:`FLOOR_OPTIONS`, ``phase_one``: with :data:`PHASE_ONE_OPTIONS` (module docstring)."""
+    :data:`FLOOR_OPTIONS`, ``phase_one``: with :data:`PHASE_ONE_OPTIONS`, ``options["record"]``:
+    with a :class:`~.record.Recorder` (module docstring)."""
     global _BUILDS
     key = (samples, shape, options["hessian"], float(options["tol"]), int(options["max_iterations"]), bool(floor),
-           bool(phase_one))
+           bool(phase_one), bool(options.get("record", False)))
     with _CACHE_LOCK:
         if key not in _CACHE:
             solver, kernel = _build(*key)

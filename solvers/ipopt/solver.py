@@ -143,7 +143,8 @@ side is active, negative for a lower side; ``-lam`` is the optimal cost's sensit
 active bound), the rows' multipliers projected on ``grad q``, NaN at a singular point of q;
 ``phase_one_iterations``; ``fallback`` when the exact Hessian took over; every ``n_call_*``
 count, and CasADi's own timing ``t_wall_total`` / ``t_proc_total`` and per-function
-``t_wall_nlp_*`` (seconds), summed over the solves.
+``t_wall_nlp_*`` (seconds), summed over the solves; with ``record=True``, ``history``: x0 and
+the iterate after each IPOPT iteration of every solve of the run, in order (:mod:`.record`).
 """
 
 from __future__ import annotations
@@ -155,7 +156,8 @@ import numpy as np
 from constrained_tma.model.result import Status
 
 from .. import bound_forms as forms
-from ..base import Outcome, Solver
+from ..base import History, Outcome, Solver, check_record
+from . import record
 from .nlp import (_instance, _rows, build_count, clear_cache, column_scale, compile_requested, parameters,  # noqa: F401
                   row_limits, structure)
 
@@ -224,6 +226,7 @@ class Ipopt(Solver):
         "tol": 1e-10,           # ipopt.tol (IPOPT: 1e-8); see "Tolerance" in the module docstring
         "hessian": "gauss-newton",  # or "exact"; see "Hessian" in the module docstring
         "phase_one": True,      # first solve without the singular lower norm sides (module docstring)
+        "record": False,        # extras["history"]: x0 and each iterate of every phase (module docstring)
     }
 
     def check(self, problem, options) -> None:
@@ -236,6 +239,7 @@ class Ipopt(Solver):
             raise ValueError(f"ipopt: tol must be a positive number, got {tol!r}")
         if not isinstance(options["phase_one"], bool):
             raise ValueError(f"ipopt: phase_one must be True or False, got {options['phase_one']!r}")
+        check_record("ipopt", options["record"])
         for bound in problem.bounds:
             if forms.form_of(bound) is None:
                 raise ValueError(
@@ -249,20 +253,23 @@ class Ipopt(Solver):
         return "casadi-c" if compile_requested() else "casadi-sx"
 
     def run(self, problem, x0, options) -> Outcome:
-        outcome = _phases(problem, x0, options)
+        history = History(x0) if options["record"] else None   # every solve's iterates, in order
+        outcome = _phases(problem, x0, options, history)
         if options["hessian"] == "gauss-newton" and _ran_off(problem, x0, outcome.x):
             # A stationary point at infinity of the Gauss-Newton model (module docstring,
             # Hessian): the exact Hessian's curvature keeps IPOPT in range; counts add up.
-            outcome = _after(outcome, _phases(problem, x0, {**options, "hessian": "exact"}),
+            outcome = _after(outcome, _phases(problem, x0, {**options, "hessian": "exact"}, history),
                              f"gauss-newton Hessian ran off ({outcome.extras['return_status']}, "
                              f"{outcome.iterations} iterations); exact Hessian from x0")
         if not outcome.status.success and outcome.extras.get("phases") == 2:
             # The full problem failed from phase one's point (seen at the lowest noise level of
             # the crlb scenario: 80 of 100 equality runs ran out of iterations there, while one
             # phase from x0 converges in ~14): one phase from x0, kept if it succeeds.
-            retry = _after(outcome, _phases(problem, x0, {**options, "phase_one": False}),
-                           f"after phase one: {outcome.extras['return_status']}; one phase from x0")
-            outcome = retry if retry.status.success else _after(retry, outcome, None)
+            retry = _phases(problem, x0, {**options, "phase_one": False}, history)
+            outcome = (_after(outcome, retry, f"after phase one: {outcome.extras['return_status']}; one phase from x0")
+                       if retry.status.success else _after(retry, outcome, None))
+        if history is not None:
+            outcome.extras["history"] = history.arrays(outcome.x)
         return outcome
 
 
@@ -285,7 +292,7 @@ def _ran_off(problem, x0, x) -> bool:
     return not np.all(np.isfinite(z)) or float(np.linalg.norm(z)) > RUN_OFF * max(1.0, float(np.linalg.norm(z0)))
 
 
-def _phases(problem, x0, options) -> Outcome:
+def _phases(problem, x0, options, history=None) -> Outcome:
     """Phase one (if any, on the NLP's instance at tol / 10) and the full problem (module
     docstring): in one phase on the NLP's instance, or as phase two, unless skipped, on the
     instance that stops at the round-off floor."""
@@ -306,7 +313,7 @@ def _phases(problem, x0, options) -> Outcome:
             tight, tight_lock, _ = _instance(problem.samples, shape,
                                           {**options, "tol": options["tol"] / PHASE_ONE_TOL_FACTOR}, phase_one=True)
             with tight_lock:   # a phase-one instance is never another solve's outer lock: no cycle
-                first = tight(x0=z0, p=p, lbg=relaxed[0], ubg=relaxed[1])
+                first = record.solve(tight, history, scale, x0=z0, p=p, lbg=relaxed[0], ubg=relaxed[1])
                 stats = tight.stats()
             iterations, calls = int(stats.get("iter_count", 0)), _calls(stats)
             z1 = np.array(first["x"], dtype=float).ravel()
@@ -321,10 +328,11 @@ def _phases(problem, x0, options) -> Outcome:
             budget = {**options, "max_iterations": min(options["max_iterations"], PHASE_TWO_MAX_ITERATIONS)}
             second, second_lock, _ = _instance(problem.samples, shape, budget, floor=True)
             with second_lock:
-                solution = second(x0=z0, p=p, lbg=lbg, ubg=ubg)
+                solution = record.solve(second, history, scale, x0=z0, p=p, lbg=lbg, ubg=ubg)
                 stats = second.stats()
         else:
-            solution = solver(x0=z0, p=p, **({"lbg": lbg, "ubg": ubg} if lbg.size else {}))
+            rows = {"lbg": lbg, "ubg": ubg} if lbg.size else {}
+            solution = record.solve(solver, history, scale, x0=z0, p=p, **rows)
             stats = solver.stats()
     x = np.array(solution["x"], dtype=float).ravel() / scale
     return_status = stats.get("return_status", "unknown")

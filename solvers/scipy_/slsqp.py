@@ -139,10 +139,39 @@ class WhitenedProblem:
         return self._jac
 
 
-def slsqp(fun_and_grad, z0, sides, sides_jacobian, m: int, maxiter: int, acc: float):
+class Accepted:
+    """SLSQP's gradient that records ``x(z)`` into a :class:`~..base.History` at every point it
+    is asked at but the start of a call: SLSQP asks for it at its start and at each point a
+    line search accepted (:func:`slsqp` with ``accepted``)."""
+
+    def __init__(self, state, history):
+        self.state, self.history, self.fresh = state, history, True
+
+    def gradient(self, fun_and_grad):
+        """The gradient callable of one ``minimize`` call."""
+        self.fresh = True
+
+        def gradient(z):
+            value = fun_and_grad(z)[1]
+            if self.fresh:        # the call's start: its row is there already
+                self.fresh = False
+            else:
+                self.history.add(self.state(z))
+            return value
+        return gradient
+
+
+def slsqp(fun_and_grad, z0, sides, sides_jacobian, m: int, maxiter: int, acc: float, accepted: Accepted | None = None):
     """``scipy.optimize.minimize(fun_and_grad, z0, jac=True, method="SLSQP")`` with the ``m``
     sides as one ``"ineq"`` constraint (none when ``m == 0``): SciPy's public call, its
-    overhead included, as a user would run it. Returns SciPy's ``OptimizeResult``."""
+    overhead included, as a user would run it. Returns SciPy's ``OptimizeResult``.
+
+    With ``accepted`` the cost and its gradient are handed over as two callables (the same
+    numbers from ``fun_and_grad``'s cache of its last point, the same iterates: SciPy's
+    ``jac=True`` splits them the same way), the gradient recording each accepted point."""
     constraints = [{"type": "ineq", "fun": sides, "jac": sides_jacobian}] if m else []
-    return minimize(fun_and_grad, z0, jac=True, method="SLSQP", constraints=constraints,
-                    options={"maxiter": maxiter, "ftol": acc})
+    options = {"maxiter": maxiter, "ftol": acc}
+    if accepted is None:
+        return minimize(fun_and_grad, z0, jac=True, method="SLSQP", constraints=constraints, options=options)
+    return minimize(lambda z: fun_and_grad(z)[0], z0, jac=accepted.gradient(fun_and_grad), method="SLSQP",
+                    constraints=constraints, options=options)

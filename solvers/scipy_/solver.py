@@ -75,6 +75,15 @@ scipy-slsqp
     around SciPy's private step that issue 11 added (0.62 / 1.14 / 0.79 ms a solve less on
     fig8 unconstrained / equality / inequality) was removed by issue 18.
 
+Recording (option ``record``, docs/solvers.md "Recording the iterates")
+    With ``record=True``, ``extras["history"]``: the start, then for scipy-lsq each new point at
+    which ``least_squares`` evaluates the Jacobian (it is handed ``problem.jacobian`` wrapped:
+    each accepted step of "trf" and "dogbox", each outer iteration of MINPACK's "lm"), for
+    scipy-slsqp each point a line search accepted (where SLSQP asks for the gradient,
+    :class:`.slsqp.Accepted`), in x; last the returned x. Not the libraries' ``callback``:
+    ``least_squares`` has none for "lm" and calls it after an iteration without a step too,
+    and SLSQP's sees the first trial point of an iteration's line search, once a return to Python.
+
 Status codes are mapped through :data:`LSQ_STATUS` and :data:`SLSQP_STATUS` (fallback
 ``SOLVER_ERROR``); scipy's message goes to ``extras["detail"]`` when not a success.
 
@@ -91,9 +100,9 @@ from scipy.optimize import least_squares
 
 from constrained_tma.model.result import Status
 
-from ..base import Outcome, Solver
+from ..base import History, Outcome, Solver, check_record
 from ..bound_forms import NumericRows
-from .slsqp import WhitenedProblem, slsqp
+from .slsqp import Accepted, WhitenedProblem, slsqp
 
 LSQ_METHODS = ("trf", "lm", "dogbox")
 
@@ -180,6 +189,7 @@ class ScipyLeastSquares(Solver):
         "xtol": 1e-8,
         "gtol": 1e-8,
         "x_scale": None,        # scipy's default per method (1 for trf/dogbox, "jac" for lm)
+        "record": False,        # extras["history"]: the start and each point of a Jacobian (module docstring)
     }
 
     def check(self, problem, options) -> None:
@@ -197,21 +207,24 @@ class ScipyLeastSquares(Solver):
         if not _valid_x_scale(options["x_scale"]):
             raise ValueError(f"{self.name}: x_scale must be None, 'jac', or 1 or 4 positive numbers, "
                              f"got {options['x_scale']!r}")
+        check_record(self.name, options["record"])
 
     def kernel(self, options) -> str:
         return f"scipy.optimize.least_squares(method={options['method']!r})"
 
     def run(self, problem, x0, options) -> Outcome:
+        history = History(x0) if options["record"] else None   # the clock starts here
         failed, _, _ = _start(problem, x0)
         if failed:
-            return failed
-        res = least_squares(problem.residuals, x0, jac=problem.jacobian, method=options["method"],
+            return _recorded(failed, history)
+        jac = problem.jacobian if history is None else _recording(problem.jacobian, history)
+        res = least_squares(problem.residuals, x0, jac=jac, method=options["method"],
                             ftol=options["ftol"], xtol=options["xtol"], gtol=options["gtol"],
                             x_scale=options["x_scale"], max_nfev=options["max_iterations"])
         # "lm" counts no Jacobian evaluation when it stops before its first one.
         njev = res.njev if res.njev is not None else 0
-        return _outcome(res.x, res.status, LSQ_STATUS, res.message, max(njev, 1), res.nfev,
-                        optimality=float(res.optimality))
+        return _recorded(_outcome(res.x, res.status, LSQ_STATUS, res.message, max(njev, 1), res.nfev,
+                                  optimality=float(res.optimality)), history)
 
 
 class ScipySlsqp(Solver):
@@ -221,33 +234,56 @@ class ScipySlsqp(Solver):
     defaults = {
         "max_iterations": 100,  # maxiter, scipy's default
         "ftol": 1e-12,          # SLSQP's acc: absolute, on PI/2 (see the module docstring)
+        "record": False,        # extras["history"]: the start and each point a line search accepted
     }
 
     def check(self, problem, options) -> None:
         _iteration_limit(self.name, options["max_iterations"])
         _positive_number(self.name, "ftol", options["ftol"])
+        check_record(self.name, options["record"])
 
     def kernel(self, options) -> str:
         return "scipy.optimize.minimize(method='SLSQP')"
 
     def run(self, problem, x0, options) -> Outcome:
+        history = History(x0) if options["record"] else None   # the clock starts here
         failed, f, jac = _start(problem, x0)
         if failed:
-            return failed
+            return _recorded(failed, history)
         whitened = _whitened_problem(problem, x0, f, jac)
         fun, m = whitened.half_cost_and_gradient, whitened.size
+        accepted = None if history is None else Accepted(whitened.state, history)
         res = slsqp(fun, np.zeros(x0.size), whitened.sides, whitened.sides_jacobian, m,
-                    options["max_iterations"], options["ftol"])
+                    options["max_iterations"], options["ftol"], accepted)
         nit, nfev, extras = res.nit, res.nfev, {}
         # A precision goal below the round-off of PI/2 makes the line search fail at the optimum
         # (mode 8): go on from there once with acc at that floor (module docstring).
         floor = SLSQP_ROUNDOFF * float(res.fun) if np.isfinite(res.fun) else 0.0
         remaining = options["max_iterations"] - res.nit
         if res.status == 8 and floor > options["ftol"] and remaining > 0:
-            res = slsqp(fun, res.x, whitened.sides, whitened.sides_jacobian, m, remaining, floor)
+            if history is not None:
+                history.add_new(whitened.state(res.x))   # where the first call stopped
+            res = slsqp(fun, res.x, whitened.sides, whitened.sides_jacobian, m, remaining, floor, accepted)
             nit, nfev, extras = nit + res.nit, nfev + res.nfev, {"ftol_floor": floor}
-        return _outcome(whitened.state(res.x), res.status, SLSQP_STATUS, res.message, nit, nfev,
-                        cost=whitened.cost_at(res.x), **extras)
+        return _recorded(_outcome(whitened.state(res.x), res.status, SLSQP_STATUS, res.message, nit, nfev,
+                                  cost=whitened.cost_at(res.x), **extras), history)
+
+
+def _recording(jacobian, history: History):
+    """``jacobian`` that also gives ``history`` a row for each new point it is evaluated at
+    (module docstring, Recording)."""
+    def recorded(x):
+        value = jacobian(x)
+        history.add_new(x)
+        return value
+    return recorded
+
+
+def _recorded(outcome: Outcome, history: History | None) -> Outcome:
+    """``outcome`` with ``extras["history"]`` ending at its x, when recording."""
+    if history is not None:
+        outcome.extras["history"] = history.arrays(outcome.x)
+    return outcome
 
 
 def _whitening(jac: np.ndarray) -> np.ndarray:

@@ -125,8 +125,11 @@ Options (both solvers)
     reduction; at 1e-10, 128 of 811 successes on samples of fig8, crlb and fig5 stopped with the
     certificate's stationarity above 1e-6, up to 1.8e-5, against 22 at 1e-12 for one more
     iteration on average, 6.4 -> 7.3; 1e-13 gained nothing more), ``feas_rtol`` (1e-9: largest
-    violation over scale of a converged iterate; the front door accepts ``tolerances.FEASIBILITY_RTOL``), ``initial_trust_radius`` (1.0, of
-    ``||D x0||``), ``qp_options`` (``None``; a dict of backend options over the tight defaults).
+    violation over scale of a converged iterate; the front door accepts
+    ``tolerances.FEASIBILITY_RTOL``), ``initial_trust_radius`` (1.0, of ``||D x0||``),
+    ``qp_options`` (``None``; a dict of backend options over the tight defaults), ``record``
+    (False; True: ``extras["history"]``, the start and the iterate after each iteration, the
+    same x after a rejected step, with the seconds since ``run`` began: docs/solvers.md).
     ``sqp-box``: ``qp_solver`` (``None``: the fastest installed by the measured ranking of
     :data:`.qp_steps.QP_PREFERENCE`, daqp first; any name in ``qpsolvers.available_solvers``).
     ``sqp-soc``: ``via`` (``"native"`` or ``"cvxpy"``).
@@ -151,7 +154,7 @@ import numpy as np
 
 from constrained_tma.model.result import Status
 
-from ..base import Outcome, Solver
+from ..base import History, Outcome, Solver, check_record
 from .cone_step import ConeStep
 from .merit import Tally, Trial
 from .model import (BOX_CAP, KAPPA, BoundSet,  # noqa: F401 (BOX_CAP, KAPPA, relax_step: the method's constants and API)
@@ -169,6 +172,7 @@ class _Sqp(Solver):
         "feas_rtol": 1e-9,
         "initial_trust_radius": 1.0,
         "qp_options": None,
+        "record": False,   # extras["history"]: the start and the iterate after each iteration (docs/solvers.md)
     }
 
     def stepper(self, options):
@@ -187,6 +191,7 @@ class _Sqp(Solver):
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
                     or not np.isfinite(value) or not value > 0.0:
                 raise ValueError(f"solver {self.name!r}: option {key} must be a positive number, got {value!r}")
+        check_record(f"solver {self.name!r}", options["record"], "option ")
         if options["qp_options"] is not None and not isinstance(options["qp_options"], dict):
             raise ValueError(f"solver {self.name!r}: option qp_options must be a dict or None, "
                              f"got {options['qp_options']!r}")
@@ -197,12 +202,14 @@ class _Sqp(Solver):
             raise ValueError(f"solver {self.name!r}: option {exc}") from None
 
     def run(self, problem, x0, options) -> Outcome:
+        history = History(x0) if options["record"] else None   # the clock starts here
         # Non-finite residuals, trial points and steps are tested for, not warned about.
         with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            return self.iterate(problem, x0, options)
+            return self.iterate(problem, x0, options, history)
 
-    def iterate(self, problem, x0, options) -> Outcome:
-        """The SQP loop of the module docstring."""
+    def iterate(self, problem, x0, options, history: History | None = None) -> Outcome:
+        """The SQP loop of the module docstring; with ``history``, the iterate after each
+        iteration (the trial if accepted, the same x if not) into its rows."""
         stepper = self.stepper(options)
         bound_set = BoundSet(problem.bounds, stepper.exact_norms)  # per-bound data, once per solve
         feas_rtol, tol = options["feas_rtol"], options["tol"]
@@ -216,6 +223,8 @@ class _Sqp(Solver):
         status, detail = Status.MAX_ITERATIONS, ""
 
         while iterations < options["max_iterations"]:
+            if history is not None and iterations:
+                history.add(here.x)   # the iterate after iteration number `iterations`
             if not (np.isfinite(here.f).all() and np.isfinite(here.jac).all()):
                 status, detail = Status.NUMERICAL_ERROR, "non-finite residuals or Jacobian"
                 break
@@ -262,7 +271,12 @@ class _Sqp(Solver):
             if not delta > 1e-15 * (vector_norm(diag * here.x) if scaled_x is None else scaled_x):  # NaN too
                 status, detail = Status.STALLED, "trust region collapsed"
                 break
-        return _outcome(here, status, detail, iterations, evaluations, stepper, bound_set, mu, delta, tally)
+        if history is not None and len(history) <= iterations:
+            history.add(here.x)       # the last iteration's, which ended the loop
+        outcome = _outcome(here, status, detail, iterations, evaluations, stepper, bound_set, mu, delta, tally)
+        if history is not None:
+            outcome.extras["history"] = history.arrays(outcome.x)
+        return outcome
 
 
 def _column_scaling(diag: np.ndarray, here: Trial) -> tuple[np.ndarray, float]:
