@@ -3,6 +3,7 @@
 | name          | module                    | iterations count              | evaluations count                       |
 |---------------|---------------------------|-------------------------------|-----------------------------------------|
 | gauss-newton  | gauss_newton/solver.py    | Gauss-Newton steps taken      | residual evaluations (steps + halvings) |
+| gauss-newton-paper | gauss_newton/solver.py | as gauss-newton         | as gauss-newton                         |
 | ipopt         | ipopt/solver.py           | IPOPT iterations (iter_count) | cost evaluations (n_call_nlp_f)         |
 | sqp-box       | sqp/solver.py             | SQP steps, accepted/rejected  | residual evaluations (start + trials)   |
 | sqp-soc       | sqp/solver.py             | SQP steps, accepted/rejected  | residual evaluations (start + trials)   |
@@ -22,6 +23,9 @@ from functools import lru_cache
 # name -> (module under constrained_tma.solvers, class name, required import names, pip hint)
 REGISTRY: dict[str, tuple[str, str, tuple[str, ...], str]] = {
     "gauss-newton": ("gauss_newton.solver", "GaussNewton", ("numpy", "scipy"), "scipy"),
+    # the paper's iteration: gauss-newton with its slack="paper" and no curvature rows, correction
+    # or feasibility step as defaults (docs/solvers.md)
+    "gauss-newton-paper": ("gauss_newton.solver", "GaussNewtonPaper", ("numpy", "scipy"), "scipy"),
     "ipopt": ("ipopt.solver", "Ipopt", ("casadi",), "casadi"),
     "sqp-box": ("sqp.solver", "SqpBox", ("qpsolvers",), "qpsolvers"),
     "sqp-soc": ("sqp.solver", "SqpSoc", ("clarabel",), "clarabel"),
@@ -30,9 +34,20 @@ REGISTRY: dict[str, tuple[str, str, tuple[str, ...], str]] = {
 }
 
 
+# A variant is a registered name for a family member with other defaults (the same code): tests of
+# a solver's correctness run on the families, a variant's own test checks it equals its family
+# with those options.
+VARIANTS: dict[str, str] = {"gauss-newton-paper": "gauss-newton"}
+
+
 def names() -> list[str]:
     """Every registered solver name, installed or not."""
     return list(REGISTRY)
+
+
+def families() -> list[str]:
+    """Every registered solver name but the variants (:data:`VARIANTS`)."""
+    return [name for name in REGISTRY if name not in VARIANTS]
 
 
 def is_installed(name: str) -> bool:

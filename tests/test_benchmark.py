@@ -86,6 +86,18 @@ def test_paper_set_is_the_coarse_grids_of_figures_4_to_8():
     assert {p.scenario for p in paper.problems} == {"fig4", "fig5", "fig6", "fig7", "fig8"}
 
 
+def test_the_shipped_hard_set_loads_and_realizes(tma):
+    hard = load_set("hard")
+    assert hard.name == "hard" and len(hard.problems) >= 100
+    ids = {p.id for p in hard.problems}
+    assert ids <= {p.id for p in tma.problems} | {p.id for p in load_set("paper").problems}
+    # a hard problem of the tma set is that problem, the same scenario and grid point
+    spec = next(p for p in hard.problems if p.id.startswith("tma/"))
+    mine, _ = hard.realize(spec)
+    theirs, _ = tma.realize(next(p for p in tma.problems if p.id == spec.id))
+    assert np.array_equal(mine.delays, theirs.delays)
+
+
 def test_set_file_round_trip(tma, tmp_path):
     small = _tiny(tma)
     path = write_set(small, tmp_path / "small.json")
@@ -132,6 +144,12 @@ def test_every_preset_is_accepted_by_every_solver(tma, preset):
         impl = ctma.solvers.get_solver(solver)
         if solver != "scipy-lsq":
             impl.check(problem, {**impl.defaults, **options})
+
+
+def test_a_variant_takes_its_familys_preset():
+    for preset in PRESETS:
+        paper = preset_options(preset, ["gauss-newton-paper"])["gauss-newton-paper"]
+        assert paper == PRESETS[preset].get("gauss-newton", {})
 
 
 def test_an_unknown_preset_is_refused():
@@ -209,11 +227,14 @@ def test_scores_against_the_reference():
         {"problem": "b", "solver": "A", "success": False, "cost": 5.0},
         {"problem": "b", "solver": "B", "success": True, "cost": 9.0},     # below the reference's 10
         {"problem": "b", "solver": "C", "success": False, "applicable": False},
+        # a success outside its bound by 1e-7 of the scale (within the front door's tolerance): cheaper, no better
+        {"problem": "a", "solver": "D", "success": True, "cost": 90.0, "max_violation": 1e-7},
     ])
     reference = bench.reference_frame([{"set": "s", "problem": "a", "ref_cost": 100.0},
                                        {"set": "s", "problem": "b", "ref_cost": 10.0}])
     rows = scored(table, reference).set_index(["problem", "solver"])
     assert rows.loc[("a", "A"), "reached"] and not rows.loc[("a", "B"), "reached"]
+    assert rows.loc[("a", "A"), "best_cost"] == 100.0 and not rows.loc[("a", "D"), "beat_reference"]
     assert rows.loc[("a", "B"), "worse_minimum"]
     assert rows.loc[("b", "B"), "beat_reference"] and rows.loc[("b", "B"), "reached"]
     assert rows.loc[("b", "B"), "best_cost"] == 9.0 and not rows.loc[("b", "A"), "reached"]

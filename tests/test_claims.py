@@ -67,13 +67,18 @@ def bump(f, centre=1.0, height=3.0, width=0.3):
     return height * np.exp(-0.5 * (np.log(f / centre) / width) ** 2)
 
 
-def test_peak_near_one_of_three_holds_and_a_peak_elsewhere_deviates():
-    held = {"fig4": speed_table("fig4", {1e-3: bump})}
+def test_a_peak_in_an_intermediate_band_holds_and_one_at_an_end_of_the_grid_deviates():
+    # The paper's words: "particularly sensitive ... in a certain intermediate frequency interval".
+    held = {"fig4": speed_table("fig4", {1e-3: bump}), "fig5": speed_table("fig5", {5e-3: lambda f: bump(f, 3.0)})}
     found = verdict(held, "2")
     assert found.verdict == claims_base.REPRODUCED and "peak 3.00 S_true at f_n = 1.00" in found.measured
-    elsewhere = {"fig4": speed_table("fig4", {1e-3: lambda f: bump(f, centre=3.0, height=1.0)})}
-    assert verdict(elsewhere, "2").verdict == claims_base.DEVIATES
-    assert verdict({"fig4": speed_table("fig4", {5e-4: bump})}, "2").verdict == claims_base.NOT_EVALUATED
+    growing = {"fig4": speed_table("fig4", {1e-3: lambda f: 0.3 * f})}     # largest at the highest f_n
+    assert verdict(growing, "2").verdict == claims_base.DEVIATES
+    plateau = {"fig4": speed_table("fig4", {1e-3: lambda f: 1.0 + 0.01 * bump(f)})}   # peak inside, ends as high
+    assert verdict(plateau, "2").verdict == claims_base.DEVIATES
+    mixed = {"fig4": speed_table("fig4", {1e-3: bump, 2e-3: lambda f: 3.0 / f})}   # one peaks at the lowest f_n
+    assert verdict(mixed, "2").verdict == claims_base.PARTLY
+    assert verdict({}, "2").verdict == claims_base.NOT_EVALUATED
 
 
 def test_smoothing_holds_for_falling_curves_and_deviates_for_growing_ones():
@@ -204,8 +209,19 @@ def test_one_parameter_at_a_time_holds_and_several_at_once_deviate():
     assert found.verdict == claims_base.DEVIATES and "6a: 0% of 25 f_n" in found.measured
     mixed = both({"equality": lambda f: {"speed": 0.0, "course": 0.1}, "inequality": lambda f: {"speed": 0.2}})
     found = verdict(mixed, "8a")   # 6a, 7a fail (speed and course), 6b, 7b hold
-    assert found.verdict == claims_base.PARTLY and "speed left out: 100%, 100%, 100%, 100%, verdict reproduced" \
-        in found.measured
+    assert found.verdict == claims_base.PARTLY
+
+
+def test_one_parameter_does_not_pass_where_nothing_improves():
+    # 6b, 7b: no ratio below 0.5 anywhere (the review's 0.61 and 0.54): not "only one improved"
+    vacuous = both({"equality": lambda f: {"speed": 0.0}, "inequality": lambda f: {"speed": 0.61}})
+    found = verdict(vacuous, "8a")
+    assert found.verdict == claims_base.PARTLY and "6b: 0% of 25 f_n, improved at 0%" in found.measured
+    assert "nothing improved: counted 0" in found.measured
+    # at the threshold 0.7 the 0.61 ratios count as improved, one parameter at a time: reproduced there
+    assert "0.7: reproduced" in found.measured and "0.3: partly reproduced" in found.measured
+    nothing = both({"equality": lambda f: {"speed": 0.9}, "inequality": lambda f: {"speed": 0.9}})
+    assert verdict(nothing, "8a").verdict == claims_base.DEVIATES
 
 
 # -- 9, 10: Monte Carlo against single runs -----------------------------------------------------------
@@ -254,6 +270,16 @@ def test_agreement_counts_intervals_holding_one_as_inconclusive():
     assert agreement(single, low, high) == (1.0, 3, 1)
 
 
+def test_a_bound_that_never_binds_does_not_count_as_agreement():
+    from constrained_tma.claims.constraints import agreement
+
+    single = pd.Series([1.0, 1.0, 0.5])           # the first two: the bound inactive in every run
+    low, high = pd.Series([1.0, 0.9, 0.4]), pd.Series([1.0, 1.1, 0.6])
+    # the first (ratio 1, interval [1, 1]) is left out; the second binds in some Monte Carlo run
+    assert agreement(single, low, high) == (1.0, 2, 0)
+    assert agreement(single[:1], low[:1], high[:1])[1:] == (0, 0)
+
+
 # -- the rules and the table ---------------------------------------------------------------------------
 def test_share_rule_and_missing_tables():
     assert claims_base.from_shares([0.9, 0.8]) == claims_base.REPRODUCED
@@ -261,8 +287,10 @@ def test_share_rule_and_missing_tables():
     assert claims_base.from_shares([0.6, 0.5]) == claims_base.PARTLY
     assert claims_base.from_shares([0.6, 0.4]) == claims_base.DEVIATES
     found = claims.evaluate({}, SOLVER)
-    assert [c.number for c in found] == ["1", "2", "3", "4", "5", "6", "7a", "7b", "8a", "8b", "9", "10a", "10b"]
-    assert all(c.verdict == claims_base.NOT_EVALUATED and "no `fig" in c.measured for c in found[1:])
+    assert [c.number for c in found] == ["1", "2", "3", "4", "5", "6", "7a", "7b", "8a", "8b", "9", "10a", "10b",
+                                         "11", "12", "13", "14"]
+    from_tables = [c for c in found if c.number not in ("1", "11", "12", "13")]   # those need no table
+    assert all(c.verdict == claims_base.NOT_EVALUATED and "no `" in c.measured for c in from_tables)
     frame = claims.claims_frame(found)
     assert list(frame.columns) == ["#", "claim", "paper", "measured", "verdict"]
     with pytest.raises(ValueError):

@@ -358,7 +358,7 @@ def test_reproduce_quick_writes_tables_figures_and_report(tmp_path, capsys):
     code, stdout, err = run_cli(capsys, "reproduce", "--quick", "--solver", "gauss-newton", "--out", out,
                                 "--workers", "1", "--quiet")
     assert code == 0, err
-    names = {"fig4", "fig5", "fig6", "fig7", "fig8", "crlb", "maneuver"}   # every figure's scenario
+    names = {"fig4", "fig5", "fig6", "fig7", "fig8", "crlb", "maneuver", "large_distortion"}   # figures and claims
     assert {p.stem for p in out.glob("*.parquet")} == names
     assert (out / "report.md").is_file()
     assert {p.stem.split("_")[0] for p in out.glob("*.png")} >= {"fig4", "fig6a", "fig8", "fig9b", "efficiency"}
@@ -406,13 +406,13 @@ def test_reproduce_into_a_folder_reports_every_solver_it_holds(tmp_path, capsys,
 def test_reproduce_draws_the_figures_with_a_process_per_core(monkeypatch):
     # The figures are independent files: reproduce draws them with --workers processes,
     # by default one per core this process may use (with --dask too: this machine's).
-    from constrained_tma.cli import main as cli
+    from constrained_tma.cli import main as cli, reproduce
     from constrained_tma.study.executors import cores
 
     parser = cli.build_parser()
-    assert cli._figure_workers(parser.parse_args(["reproduce", "--workers", "3"])) == 3
-    assert cli._figure_workers(parser.parse_args(["reproduce"])) == len(os.sched_getaffinity(0)) == cores()
-    assert cli._figure_workers(parser.parse_args(["reproduce", "--dask", "local"])) == cores()
+    assert reproduce._figure_workers(parser.parse_args(["reproduce", "--workers", "3"])) == 3
+    assert reproduce._figure_workers(parser.parse_args(["reproduce"])) == len(os.sched_getaffinity(0)) == cores()
+    assert reproduce._figure_workers(parser.parse_args(["reproduce", "--dask", "local"])) == cores()
 
 
 def test_reproduce_passes_the_worker_count_to_the_figures(tmp_path, capsys, monkeypatch):

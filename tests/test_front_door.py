@@ -16,7 +16,9 @@ def problem():
 
 
 def test_registry_lists_the_design_names_without_importing_them():
-    assert solvers.names() == ["gauss-newton", "ipopt", "sqp-box", "sqp-soc", "scipy-lsq", "scipy-slsqp"]
+    assert solvers.names() == ["gauss-newton", "gauss-newton-paper", "ipopt", "sqp-box", "sqp-soc", "scipy-lsq",
+                               "scipy-slsqp"]
+    assert solvers.families() == [n for n in solvers.names() if n != "gauss-newton-paper"]
     assert "gauss-newton" in ctma.available_solvers()
 
 

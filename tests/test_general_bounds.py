@@ -183,7 +183,7 @@ def start_for(problem, truth):
     return problem.x0
 
 
-CONSTRAINED = [name for name in solvers.names() if name != "scipy-lsq"]
+CONSTRAINED = [name for name in solvers.families() if name != "scipy-lsq"]   # a variant: its family with other defaults
 
 
 # Each check raises its own exception type, and a non-success its status's, so that a strict

@@ -41,8 +41,9 @@ TOP = {f"{PACKAGE}.__main__"}  # ``python -m constrained_tma``: the CLI's layer
 DEFERRED = {
     (f"{PACKAGE}.batch", f"{PACKAGE}.solvers.gauss_newton.batch"): "numba: loaded once a batch is solved",
     (f"{PACKAGE}.study.executors", f"{PACKAGE}.solvers.gauss_newton.solver"): "numba: a worker's warm-up",
-    (f"{PACKAGE}.cli.main", f"{PACKAGE}.figures"): "matplotlib: only the figure commands draw",
-    (f"{PACKAGE}.cli.main", f"{PACKAGE}.report.report"): "matplotlib (the report links the figures)",
+    (f"{PACKAGE}.cli.inputs", f"{PACKAGE}.figures"): "matplotlib: only the figure commands draw",
+    (f"{PACKAGE}.cli.reproduce", f"{PACKAGE}.report.report"): "matplotlib (the report links the figures)",
+    (f"{PACKAGE}.cli.main", f"{PACKAGE}.report.report"): "matplotlib (ctma compare's summary is the report's)",
     (f"{PACKAGE}.cli.benchmark", f"{PACKAGE}.report.benchmark"): "matplotlib: only ctma benchmark draws",
 }
 

@@ -184,7 +184,7 @@ def test_the_reference_is_first_order_with_the_bounds_active(name):
     assert set(ref.check.active) == set(CASES[name][2]), str(ref.check)
 
 
-CONSTRAINED = [name for name in solvers.names() if name != "scipy-lsq"]
+CONSTRAINED = [name for name in solvers.families() if name != "scipy-lsq"]   # a variant: its family with other defaults
 
 
 @pytest.mark.parametrize("name", list(CASES))

@@ -79,8 +79,9 @@ def fig6():
 
 
 def test_every_option_of_every_solver_is_covered():
-    assert sorted(BAD) == sorted(solvers.names())
-    for name in solvers.names():
+    # a variant (gauss-newton-paper) has its family's options: its family's cases cover them
+    assert sorted(BAD) == sorted(solvers.families())
+    for name in solvers.families():
         if solvers.is_installed(name):
             assert sorted(BAD[name]) == sorted(solvers.get_solver(name).defaults), name
 
@@ -150,7 +151,7 @@ def _outcome(result):
 
 
 def test_every_option_has_an_effect_case():
-    for name in solvers.names():
+    for name in solvers.families():
         assert set(EFFECT[name]) == set(solvers.get_solver(name).defaults) - {"max_iterations", "record"}, name
 
 

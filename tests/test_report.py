@@ -407,4 +407,8 @@ def test_report_shows_monte_carlo_intervals_with_runs(tmp_path):
             assert float(printed["mean range error ratio (9a)"]) == pytest.approx(0.5)
             assert float(printed["range error variance ratio (9b)"]) == pytest.approx(0.25)
             assert printed["9a 95% CI"] == "[0.5, 0.5]" and printed["9b 95% CI"] == "[0.25, 0.25]"
-    assert "gauss-newton, equality: intervals holding 1 (no difference shown at 95%): 9a 0 of 25, 9b 0 of 25" in text
+            # the mean |error| of errors halved run by run is halved too
+            assert float(printed["mean abs range error ratio (9a_abs)"]) == pytest.approx(0.5)
+            assert printed["9a_abs 95% CI"] == "[0.5, 0.5]"
+    assert "gauss-newton, equality: intervals holding 1 (no difference shown at 95%): 9a 0 of 25, 9a_abs 0 of 25, " \
+        "9b 0 of 25" in text

@@ -15,7 +15,7 @@ from catalogue import (BOUNDS, RECOVERY_RTOL, SHORT_RTOL, STRAIGHT, StopsShort, 
                        recovered, relative_error, solver_param, straight_problems)
 from constrained_tma import solvers
 
-CONSTRAINED = [name for name in solvers.names() if name != "scipy-lsq"]
+CONSTRAINED = [name for name in solvers.families() if name != "scipy-lsq"]   # a variant: its family with other defaults
 
 # Tolerances (next to the cases).
 # max_violation is dimensionless (violation over each constraint's scale; speed: S_max): the
@@ -59,7 +59,7 @@ def _known(name, case, mode):
 
 
 STRAIGHT_PARAMS = [solver_param(name, case, mode, **_known(name, case, mode))
-                   for name in solvers.names() for case in STRAIGHT
+                   for name in solvers.families() for case in STRAIGHT
                    for mode in ["unconstrained", *BOUNDS] if name in CONSTRAINED or mode == "unconstrained"]
 
 
@@ -142,7 +142,7 @@ def fig6():
     return ctma.load_scenario("fig6").realize(frequency=1.0)
 
 
-@pytest.mark.parametrize("solver", [solver_param(n) for n in solvers.names()])
+@pytest.mark.parametrize("solver", [solver_param(n) for n in solvers.families()])
 @pytest.mark.parametrize("mode", ["unconstrained", "equality", "inequality"])
 def test_one_iteration_is_not_a_success(solver, mode, fig6):
     if solver == "scipy-lsq" and mode != "unconstrained":
@@ -151,7 +151,7 @@ def test_one_iteration_is_not_a_success(solver, mode, fig6):
     assert not res.success and res.iterations == 1, (res.status, res.iterations)
 
 
-@pytest.mark.parametrize("solver", [solver_param(n) for n in solvers.names()])
+@pytest.mark.parametrize("solver", [solver_param(n) for n in solvers.families()])
 def test_unknown_option_is_a_value_error(solver, fig6):
     with pytest.raises(ValueError, match="no option 'colour'"):
         ctma.solve(fig6.problem, solver, colour="red")

@@ -5,8 +5,9 @@ For every (solver, mode, amplitude, noise level, frequency) of a sweep table:
 - figure 8: the mean speed estimate ``mean(S_hat)`` (L/s) over the successful runs, with its
   percentile-bootstrap interval (:func:`constrained_tma.analysis.uncertainty.mean_ci`) and the number of
   runs that entered;
-- figure 9a: the ratio of mean range errors ``|mean(e_con)| / |mean(e_unc)|`` and figure 9b the
-  ratio of range-error variances ``var(e_con) / var(e_unc)`` (sample variances, ddof 1), each
+- figure 9a: the ratio of mean range errors ``|mean(e_con)| / |mean(e_unc)|``, read also as the
+  ratio of mean |range errors| ``mean(|e_con|) / mean(|e_unc|)`` (``abs_*``: figure ``fig9a_abs``),
+  and figure 9b the ratio of range-error variances ``var(e_con) / var(e_unc)`` (sample variances, ddof 1), each
   over the runs where both the constrained and the unconstrained solve succeeded (the same
   realization under two modes: a paired bootstrap, :func:`constrained_tma.analysis.uncertainty.ratio_ci`),
   with the number of pairs.
@@ -45,6 +46,10 @@ def _abs_mean(values, axis=-1):
     return np.abs(np.mean(values, axis=axis))
 
 
+def _mean_abs(values, axis=-1):
+    return np.mean(np.abs(values), axis=axis)
+
+
 def _variance(values, axis=-1):
     return np.var(values, axis=axis, ddof=1)
 
@@ -71,13 +76,14 @@ def speed_intervals(rows: pd.DataFrame) -> pd.DataFrame:
 
 def range_ratio_intervals(rows: pd.DataFrame, reference: str = "start") -> pd.DataFrame:
     """Figures 9a, 9b per (solver, constrained mode, amplitude, noise level, frequency):
-    ``pairs``, ``mean_ratio`` (9a) with ``mean_low``/``mean_high``, ``variance_ratio`` (9b) with
+    ``pairs``, ``mean_ratio`` (9a) with ``mean_low``/``mean_high``, ``abs_ratio`` (9a of mean
+    |error|) with ``abs_low``/``abs_high``, ``variance_ratio`` (9b) with
     ``variance_low``/``variance_high``; range errors at ``reference`` (module docstring)."""
     column = range_error_column(reference)
     ok = rows[rows["success"].astype(bool)]
     keys = _keys(ok, PAIR_KEYS)
     columns = ["solver", "mode", *[k for k in GRID_KEYS if k in keys], "pairs", "mean_ratio", "mean_low",
-               "mean_high", "variance_ratio", "variance_low", "variance_high"]
+               "mean_high", "abs_ratio", "abs_low", "abs_high", "variance_ratio", "variance_low", "variance_high"]
     out = []
     for solver, mine in ok.groupby("solver", sort=False):
         unc = mine[mine["mode"] == UNCONSTRAINED][[*keys, column]]
@@ -93,8 +99,10 @@ def range_ratio_intervals(rows: pd.DataFrame, reference: str = "start") -> pd.Da
                 line = {"solver": solver, "mode": mode, **dict(zip(grid, np.atleast_1d(key))), "pairs": int(keep.sum())}
                 with np.errstate(divide="ignore", invalid="ignore"):
                     line["mean_ratio"] = float(_abs_mean(e_con) / _abs_mean(e_unc)) if keep.any() else np.nan
+                    line["abs_ratio"] = float(_mean_abs(e_con) / _mean_abs(e_unc)) if keep.any() else np.nan
                     line["variance_ratio"] = float(_variance(e_con) / _variance(e_unc)) if keep.sum() > 1 else np.nan
                 line["mean_low"], line["mean_high"] = ratio_ci(e_con, e_unc, statistic=_abs_mean)
+                line["abs_low"], line["abs_high"] = ratio_ci(e_con, e_unc, statistic=_mean_abs)
                 line["variance_low"], line["variance_high"] = ratio_ci(e_con, e_unc, statistic=_variance)
                 out.append(line)
     return pd.DataFrame(out, columns=columns)

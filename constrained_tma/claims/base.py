@@ -42,10 +42,10 @@ from ..metrics import PARAMETERS
 from ..scenario import UNCONSTRAINED
 from ..study.comparison import ratio_floor
 
-__all__ = ["Claim", "DEVIATES", "NOT_EVALUATED", "NotEvaluated", "PARTLY", "REFERENCE_LABELS", "REPRODUCED",
-           "SHARE_HOLDS", "SHARE_PARTLY", "SIGNIFICANT_RATIO", "UNCHANGED_RTOL", "VERDICTS",
-           "default_solver", "error_ratios", "from_shares", "from_tests", "guarded", "percent", "scenario_rows",
-           "sharing", "solvers_of", "speed_curve"]
+__all__ = ["Claim", "DEFAULT_SOLVER", "DEVIATES", "PAPER_ITERATION", "NOT_EVALUATED", "NotEvaluated", "PARTLY",
+           "REFERENCE_LABELS", "REPRODUCED", "SHARE_HOLDS", "SHARE_PARTLY", "SIGNIFICANT_RATIO", "UNCHANGED_RTOL",
+           "VERDICTS", "default_solver", "error_ratios", "from_shares", "from_tests", "guarded", "percent",
+           "scenario_rows", "sharing", "solvers_of", "speed_curve"]
 
 REPRODUCED, PARTLY, DEVIATES, NOT_EVALUATED = "reproduced", "partly reproduced", "deviates", "not evaluated"
 VERDICTS = (REPRODUCED, PARTLY, DEVIATES, NOT_EVALUATED)
@@ -54,7 +54,11 @@ SHARE_PARTLY = 0.5
 SIGNIFICANT_RATIO = 0.5
 UNCHANGED_RTOL = 0.01
 REFERENCE_LABELS = {"start": "t = 0", "end": "t = T (last sample)"}
-PAPER_SOLVER = "gauss-newton"  # the paper's estimator: the claims table's default solver
+# The claims table's solver: the default estimator (the paper's Householder Gauss-Newton with the
+# toolkit's single-root slack, curvature rows, correction and feasibility step); the paper's own
+# iteration is the registered variant PAPER_ITERATION, whose verdicts the report shows beside.
+DEFAULT_SOLVER = "gauss-newton"
+PAPER_ITERATION = "gauss-newton-paper"
 COLUMNS = ["#", "claim", "paper", "measured", "verdict"]
 # Columns every claim reads (a sweep table has them; a hand-made one may not).
 REQUIRED = ("solver", "mode", "amplitude", "frequency", "run", "success", "est_speed", "true_speed", "true_range",
@@ -113,9 +117,9 @@ def solvers_of(tables: dict[str, pd.DataFrame]) -> list[str]:
 
 
 def default_solver(tables: dict[str, pd.DataFrame]) -> str | None:
-    """The paper's estimator (gauss-newton) when the tables hold it, else their first solver."""
+    """The default estimator (gauss-newton) when the tables hold it, else their first solver."""
     names = solvers_of(tables)
-    return PAPER_SOLVER if PAPER_SOLVER in names else (names[0] if names else None)
+    return DEFAULT_SOLVER if DEFAULT_SOLVER in names else (names[0] if names else None)
 
 
 # While evaluate() runs: the rows and ratios its claims share, made once per solver (the same

@@ -90,18 +90,36 @@ def _equality(tables, solver, reference):
 
 
 # -- figures 6, 7: one parameter at a time -------------------------------------------------------------
+ONE_PARAMETER_THRESHOLDS = (0.3, 0.5, 0.7)    # claim 8's verdict at each, the rule's at SIGNIFICANT_RATIO
+
+
+def _one_parameter_shares(ratios_by_figure: dict, threshold: float) -> tuple[list[float], list[float], list[str]]:
+    """Per figure: the share of its f_n with at most one ratio below ``threshold``, counted as 0 when
+    no ratio of the figure is below it anywhere (a figure where nothing improves does not show
+    "only one parameter improved"); the share of f_n with some improvement; the figures' texts."""
+    shares, improved_at, texts = [], [], []
+    for figure, ratios in ratios_by_figure.items():
+        improved = ratios < threshold
+        some = improved.any(axis=1)
+        share = _share(improved.sum(axis=1) <= 1) if some.any() else 0.0
+        shares.append(share)
+        improved_at.append(_share(some))
+        each = ", ".join(f"{p} {percent(_share(improved[p][ratios[p].notna()]))}" for p in ratios.columns)
+        texts.append(f"{figure}: {percent(share)} of {len(ratios)} f_n, improved at {percent(improved_at[-1])} "
+                     f"({each})" + ("" if some.any() else ", nothing improved: counted 0"))
+    return shares, improved_at, texts
+
+
 def _one_parameter(tables, solver, reference):
-    parts, shares, without = [], [], []
+    ratios_by_figure = {}
     for (scenario, mode), figure in FIGURES.items():
         ratios = error_ratios(scenario_rows(tables, scenario, solver), mode, reference)
-        ratios = ratios[ratios.notna().any(axis=1)]
-        improved = ratios < SIGNIFICANT_RATIO
-        shares.append(_share(improved.sum(axis=1) <= 1))
-        without.append(_share(improved.drop(columns="speed").sum(axis=1) <= 1))
-        each = ", ".join(f"{p} {percent(_share(improved[p][ratios[p].notna()]))}" for p in ratios.columns)
-        parts.append(f"{figure}: {percent(shares[-1])} of {len(ratios)} f_n ({each})")
-    return (f"at most one ratio < {SIGNIFICANT_RATIO:g}: {'; '.join(parts)} (speed left out: "
-            f"{', '.join(percent(s) for s in without)}, verdict {from_shares(without)})"), from_shares(shares)
+        ratios_by_figure[figure] = ratios[ratios.notna().any(axis=1)]
+    shares, _, texts = _one_parameter_shares(ratios_by_figure, SIGNIFICANT_RATIO)
+    others = ", ".join(f"{t:g}: {from_shares(_one_parameter_shares(ratios_by_figure, t)[0])}"
+                       for t in ONE_PARAMETER_THRESHOLDS if t != SIGNIFICANT_RATIO)
+    return (f"at most one ratio < {SIGNIFICANT_RATIO:g}: {'; '.join(texts)} (verdict at the threshold {others})"), \
+        from_shares(shares)
 
 
 # -- figure 8 against figure 4 -----------------------------------------------------------------------
@@ -128,13 +146,26 @@ def _figure8(tables, solver):
 
 
 # -- figure 9 against figure 6 -----------------------------------------------------------------------
+NEVER_BINDS_ATOL = 1e-12   # a ratio and an interval this close to exactly 1: the bound never bound
+
+
+def never_binds(single: pd.Series, low: pd.Series, high: pd.Series) -> np.ndarray:
+    """Points where the bound is inactive in the single run and in every Monte Carlo run: the
+    ratio exactly 1 and the interval exactly [1, 1] (the constrained estimate is the
+    unconstrained one). Such a point compares nothing and is left out of claim 10."""
+    return ((single - 1.0).abs() <= NEVER_BINDS_ATOL).to_numpy() & ((low - 1.0).abs() <= NEVER_BINDS_ATOL).to_numpy() \
+        & ((high - 1.0).abs() <= NEVER_BINDS_ATOL).to_numpy()
+
+
 def agreement(single: pd.Series, low: pd.Series, high: pd.Series) -> tuple[float, int, int]:
     """(share of agreeing points, points compared, inconclusive points) of single-run ratios
     against Monte Carlo intervals on the same index (module docstring): a Monte Carlo interval
-    holding 1 agrees with an unchanged single run and is inconclusive otherwise."""
+    holding 1 agrees with an unchanged single run and is inconclusive otherwise; a point where
+    the bound never binds (:func:`never_binds`) is not compared."""
     single_class = np.where(single < 1 - UNCHANGED_RTOL, -1, np.where(single > 1 + UNCHANGED_RTOL, 1, 0))
     mc_class = np.where(high < 1.0, -1, np.where(low > 1.0, 1, 0))
     valid = single.notna().to_numpy() & low.notna().to_numpy() & high.notna().to_numpy()
+    valid &= ~never_binds(single, low, high)
     inconclusive = valid & (mc_class == 0) & (single_class != 0)
     counted = valid & ~inconclusive
     n = int(counted.sum())
@@ -165,8 +196,12 @@ def _figure9(tables, solver, reference):
         one = single.loc[index]
         picked_mc = pd.DataFrame([row for _, row in matched], index=index)
         texts = []
-        for figure, stat in (("9a", "mean"), ("9b", "variance")):
-            share, n, unsure = agreement(one, picked_mc[f"{stat}_low"], picked_mc[f"{stat}_high"])
+        for figure, stat in (("9a", "mean"), ("9a_abs", "abs"), ("9b", "variance")):
+            low, high = picked_mc[f"{stat}_low"], picked_mc[f"{stat}_high"]
+            idle = int(never_binds(one, low, high).sum())
+            share, n, unsure = agreement(one, low, high)
+            if idle:
+                texts.append(f"{figure}: {idle} f_n where the bound never binds left out")
             if n >= MIN_DECIDED:
                 shares.append(share)
                 texts.append(f"{figure} agrees at {percent(share)} of {n} f_n ({unsure} inconclusive)")
@@ -201,8 +236,10 @@ def specs(tables, solver) -> list[tuple]:
     for number, reference in (("a", "start"), ("b", "end")):
         when = REFERENCE_LABELS[reference]
         out.append((f"8{number}", "Only one parameter is significantly improved at any f_n (figures 6a-7b), "
-                    f"range and bearing at {when}. Rule: at most one of the four ratios below "
-                    f"{SIGNIFICANT_RATIO:g} at >= {held} of the f_n, in each figure",
+                    f"range and bearing at {when}. Rule: in each figure some ratio is below {SIGNIFICANT_RATIO:g} "
+                    f"somewhere (something is improved), and at >= {held} of its f_n at most one of the four is; a "
+                    "figure where nothing improves counts as not holding. The verdicts at thresholds "
+                    f"{', '.join(f'{t:g}' for t in ONE_PARAMETER_THRESHOLDS)} are shown beside",
                     "sec. V: 'significantly improved for only one contact parameter at any particular frequency'",
                     lambda reference=reference: _one_parameter(tables, solver, reference)))
     out.append(("9", "The Monte Carlo mean speed (figure 8) is consistent with the single run (figure 4). Rule: "
@@ -213,8 +250,9 @@ def specs(tables, solver) -> list[tuple]:
         when = REFERENCE_LABELS[reference]
         out.append((f"10{number}", "The Monte Carlo range-error ratios (figures 9a, 9b) are consistent with the "
                     f"single run (figure 6), range at {when}. Rule: helps / hurts / unchanged agree (95% "
-                    f"bootstrap interval against 1; inconclusive points left out) at >= {held} of the common f_n, for "
-                    f"each mode and figure with >= {MIN_DECIDED} decided points",
+                    f"bootstrap interval against 1; inconclusive points, and points where the bound never binds in "
+                    f"any run, left out) at >= {held} of the common f_n, for each mode and figure (9a, 9a read as "
+                    f"mean |error|, 9b) with >= {MIN_DECIDED} decided points",
                     "sec. V: 'again these results are consistent with the single run experiment'",
                     lambda reference=reference: _figure9(tables, solver, reference)))
     return out

@@ -17,15 +17,12 @@ from ..metrics import polar_state
 from ..scenario import Scenario, load_scenario
 from .base import DEVIATES, PARTLY, REPRODUCED, NotEvaluated, from_tests, scenario_rows, speed_curve
 
-__all__ = ["BIAS_RTOL", "HIGH_FREQUENCY", "LOBE_FRACTION", "MIRROR_RTOL", "PEAK_BAND", "PEAK_RTOL",
-           "PEAK_VALUE", "SHIFT_RTOL", "SMOOTH_FRACTION", "lobe_peaks", "lobes", "refined_peak", "specs",
-           "static_offset_fix"]
+__all__ = ["BIAS_RTOL", "END_FRACTION", "HIGH_FREQUENCY", "LOBE_FRACTION", "MIRROR_RTOL", "SHIFT_RTOL",
+           "SMOOTH_FRACTION", "lobe_peaks", "lobes", "refined_peak", "specs", "static_offset_fix"]
 
 STATIC_OFFSET = 1e-4             # d/L of the static offset of the eq. 3.12 check (DESIGN section 4)
 BIAS_RTOL = (0.05, 0.20)         # |bias - eq. 3.12| / |eq. 3.12|: reproduced, partly reproduced
-PEAK_AMPLITUDE = 1e-3            # d/L of the peak claim
-PEAK_BAND = (0.7, 1.4)           # "near f_n = 1"
-PEAK_VALUE, PEAK_RTOL = 3.0, 0.25  # "about 3 S_true", within 25%
+END_FRACTION = 0.5               # claim 2: the errors at both ends of the grid below half the peak
 HIGH_FREQUENCY = 5.0             # f_n from which the "smoothed" errors are looked at
 SMOOTH_FRACTION = 0.25           # largest |error| there over the curve's peak
 LOBE_FRACTION = 0.1
@@ -106,12 +103,23 @@ def _range_bias(scenarios: dict):
 
 # -- figures 4, 5 -------------------------------------------------------------------------------
 def _peak(tables, solver):
-    curve = speed_curve(scenario_rows(tables, "fig4", solver), PEAK_AMPLITUDE)
-    f, value = refined_peak(curve)
-    near = PEAK_BAND[0] <= f <= PEAK_BAND[1]
-    size = abs(value - PEAK_VALUE) <= PEAK_RTOL * PEAK_VALUE
-    return (f"peak {value:.2f} S_true at f_n = {f:.2f} ({len(curve)} f_n from {curve.index[0]:g} to "
-            f"{curve.index[-1]:g})"), from_tests([near, size])
+    """Claim 2 from the paper's words: for every amplitude of figures 4 and 5 the largest |error|
+    lies at an interior f_n and the errors at both ends of the grid are below END_FRACTION of it."""
+    present = [s for s in ("fig4", "fig5") if s in tables]
+    if not present:
+        raise NotEvaluated("no `fig4` or `fig5` table")
+    parts, passed = [], []
+    for scenario in present:
+        rows = scenario_rows(tables, scenario, solver)
+        for amplitude in sorted(pd.unique(rows["amplitude"]), key=abs):
+            curve = speed_curve(rows, amplitude).abs()
+            f, value = refined_peak(curve)
+            top = int(np.nanargmax(curve.to_numpy(dtype=float)))
+            ends = max(float(curve.iloc[0]), float(curve.iloc[-1])) / value if value > 0 else np.inf
+            passed.append(0 < top < len(curve) - 1 and ends <= END_FRACTION)
+            parts.append(f"{scenario} {amplitude:g}: peak {value:.2f} S_true at f_n = {f:.2f} (grid "
+                         f"{curve.index[0]:g}-{curve.index[-1]:g}), ends {ends:.2f} of it")
+    return f"{'; '.join(parts)}: {sum(passed)} of {len(passed)} curves peak in between", from_tests(passed)
 
 
 def _smoothing(tables, solver):
@@ -191,10 +199,12 @@ def specs(tables, solver, scenarios) -> list[tuple]:
          f"wavefront-curvature fix (the solvers' initial state) with the middle sensor offset d = {STATIC_OFFSET:g} L, "
          f"within {100 * BIAS_RTOL[0]:g}% of the predicted bias (partly: {100 * BIAS_RTOL[1]:g}%)",
          "eq. 3.12: 80 L -> 78.72 L at d = 1e-4 L", lambda: _range_bias(scenarios)),
-        ("2", "Unconstrained speed error peaks in an intermediate band (figure 4). Rule: at d/L = 1e-3 the "
-         f"largest (S_hat - S_true)/S_true lies in f_n in [{PEAK_BAND[0]:g}, {PEAK_BAND[1]:g}] and within "
-         f"{100 * PEAK_RTOL:g}% of {PEAK_VALUE:g}; partly: one of the two",
-         "figure 4: peak near f_n = 1, about 3 S_true at d/L = 1e-3", lambda: _peak(tables, solver)),
+        ("2", "Unconstrained speed errors are largest in an intermediate frequency interval (figures 4, 5). "
+         "Rule: for every amplitude, the largest |S_hat - S_true| / S_true lies at an interior f_n of the grid "
+         f"(neither the lowest nor the highest) and the errors at both ends are below {END_FRACTION:g} of it; "
+         "partly: some amplitudes",
+         "sec. V: 'speed estimates are shown to be particularly sensitive to array perturbations in a certain "
+         "intermediate frequency interval'", lambda: _peak(tables, solver)),
         ("3", "Speed errors are 'smoothed' at high f_n although eq. 3.14's rates grow with f_n (figures 4, "
          f"5). Rule: for every amplitude the largest |error| at f_n >= {HIGH_FREQUENCY:g} is at most "
          f"{SMOOTH_FRACTION:g} of the curve's peak; partly: some amplitudes",

@@ -16,7 +16,8 @@ from . import options as cli_options
 from .options import safe_file_stem, say
 
 __all__ = ["DEFAULT_SOLVER", "FIGURE_SUFFIXES", "QUICK_FREQUENCIES", "QUICK_RUNS", "default_out", "executor_of",
-           "figure_out", "run_sweep", "scenario_of", "solver_names", "starts_samples", "usable_solvers"]
+           "figures_module", "figure_out", "run_sweep", "scenario_of", "solver_names", "starts_samples",
+           "usable_solvers"]
 
 DEFAULT_SOLVER = "gauss-newton"
 QUICK_FREQUENCIES, QUICK_RUNS = 9, 5
@@ -105,3 +106,14 @@ def starts_samples(args, scenarios, out_dir: Path) -> dict:
         check_output(path)
         out[scenario.name] = (sample.with_starts(RECOMMENDED_STARTS), path)
     return out
+
+
+def figures_module():
+    """:mod:`constrained_tma.figures`, imported when a command draws (matplotlib on the Agg backend:
+    the CLI only writes files, never needs a display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .. import figures
+
+    return figures

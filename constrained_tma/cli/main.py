@@ -25,30 +25,26 @@ the shared arguments, :mod:`constrained_tma.cli.inputs`.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
 import json
 import math
 import sys
 import time
-import warnings
 from pathlib import Path
 
 from .. import __version__
 from ..scenario import Scenario, builtin_scenarios, load_scenario
 from ..scenario.limits import amplitude_reason
 from ..study import harness
-from ..study.comparison import RECOMMENDED_STARTS
-from ..study.executors import cores
 from ..study.outputs import OutputError, make_folder
-from ..study.storage import check_output, read_table
 from . import options as cli_options
 from .benchmark import add_benchmark_commands
-from .inputs import (DEFAULT_SOLVER, QUICK_FREQUENCIES, QUICK_RUNS, default_out, executor_of, figure_out, run_sweep,
-                     scenario_of, solver_names, starts_samples, usable_solvers)
+from .inputs import (DEFAULT_SOLVER, QUICK_FREQUENCIES, QUICK_RUNS, default_out, executor_of, figure_out,
+                     figures_module, run_sweep, scenario_of, solver_names, usable_solvers)
 from .options import (EXIT_USAGE, add_executor_arguments, add_option_argument, add_quick_argument, add_solver_argument,
                       check_frequency, finite_float, frequency, nonempty_path, nonnegative_float, nonnegative_int,
                       run_command, safe_file_stem, say)
-from .text import certificate_text, failed_text, format_table, frame_text, plain, status_counts
+from .reproduce import add_reproduce_command
+from .text import certificate_text, format_table, frame_text, plain, status_counts
 
 
 class _Parser(argparse.ArgumentParser):
@@ -132,15 +128,6 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def _figures_module():
-    import matplotlib
-
-    matplotlib.use("Agg")  # the CLI only writes files; never needs a display
-    from .. import figures
-
-    return figures
-
-
 def _figure_table(args, scenario_name: str | None, solvers):
     """(table, scenario) a figure draws: ``--from`` TABLE (and the scenario recorded with it), or
     a sweep now of ``--scenario`` (default the figure's built-in ``scenario_name``)."""
@@ -160,7 +147,7 @@ def _figure_table(args, scenario_name: str | None, solvers):
 
 
 def cmd_figure(args) -> int:
-    figures = _figures_module()
+    figures = figures_module()
     names = [*figures.FIGURES, figures.RATIO_FIGURE]
     if args.name not in names:
         raise ValueError(f"unknown figure {args.name!r}; available: {', '.join(names)}")
@@ -215,83 +202,6 @@ def cmd_compare(args) -> int:
         table = run_sweep(args, scenario, solvers, executor, Path(args.out) if args.out else None)
     print(f"{scenario.name}: {scenario.title}")
     print(_comparison(table))
-    return 0
-
-
-def _figure_workers(args) -> int:
-    """Processes drawing the figures: ``--workers``, default the machine's cores (with
-    ``--dask``, this machine's)."""
-    return args.workers or cores()
-
-
-def cmd_reproduce(args) -> int:
-    figures = _figures_module()
-    from ..report.report import write_report
-
-    out_dir = Path(args.out or ("results/quick" if args.quick else "results"))
-    solvers = solver_names(args) or usable_solvers()
-    names = list(dict.fromkeys(scenario for scenario, _ in figures.FIGURES.values()))
-    scenarios = [scenario_of(args, name) for name in names]
-    harness.check_solvers(solvers, {})
-    outs = {scenario.name: default_out(scenario, out_dir) for scenario in scenarios}
-    for out in outs.values():  # every table's path, before the first sweep writes anything
-        check_output(out)
-    samples = starts_samples(args, scenarios, out_dir)
-    tables, seconds, starts = {}, {}, {}
-    tic = time.perf_counter()
-    with executor_of(args) as executor:
-        for scenario in scenarios:
-            start = time.perf_counter()
-            tables[scenario.name] = run_sweep(args, scenario, solvers, executor, outs[scenario.name])
-            seconds[scenario.name] = time.perf_counter() - start
-        for name, (sample, out) in samples.items():
-            start = time.perf_counter()
-            starts[name] = run_sweep(args, sample, solvers, executor, out)
-            seconds[f"{name}, {RECOMMENDED_STARTS} starts"] = time.perf_counter() - start
-    sweeps_s = time.perf_counter() - tic
-    import pandas as pd
-
-    # The report and figures cover every solver the tables hold (an earlier run into the same
-    # folder with another --solver included), not only this run's.
-    held = {name: read_table(out_dir / f"{safe_file_stem(name)}.parquet") for name in tables}
-    every = list(dict.fromkeys([*solvers, *(s for t in held.values() for s in pd.unique(t["solver"]))]))
-    others = [s for s in every if s not in solvers]
-    if others:
-        say(f"note: {out_dir} also holds rows of {', '.join(others)}: reported beside {', '.join(solvers)}")
-    by_name = {s.name: s for s in scenarios}
-    drawn: concurrent.futures.Future = concurrent.futures.Future()
-    with warnings.catch_warnings(record=True) as caught, concurrent.futures.ThreadPoolExecutor(1) as writer:
-        warnings.simplefilter("always")
-        # The figures are independent files: drawn by a process per core (or per --workers); the
-        # report is computed in this process meanwhile (a thread started once the workers are
-        # forked), and links the figures once they are drawn.
-        report_job = []
-
-        def start_report():
-            report_job.append(writer.submit(write_report, held, out_dir, drawn.result, scenarios=by_name,
-                                            starts=starts))
-
-        try:
-            paths = figures.save_figures(pd.concat(held.values(), ignore_index=True), out_dir, solvers=every,
-                                         scenarios=by_name, workers=_figure_workers(args), meanwhile=start_report)
-        except BaseException as exc:
-            drawn.set_exception(exc)
-            raise
-        drawn.set_result(paths)
-        figures_s = time.perf_counter() - tic - sweeps_s
-        report = (report_job[0] if report_job else writer.submit(write_report, held, out_dir, paths,
-                                                                scenarios=by_name, starts=starts)).result()
-    for warning in caught:
-        say(f"note: {warning.message}")
-    every_table = [*tables.items(), *((f"{name}, {RECOMMENDED_STARTS} starts", t) for name, t in starts.items())]
-    rows = [[name, len(table), seconds[name], failed_text(table)] for name, table in every_table]
-    print(format_table(["scenario", "rows", "wall time [s]", "failed (by status)"], rows))
-    shares = harness.time_shares(pd.concat(tables.values(), ignore_index=True))
-    print(format_table(["solver", "solve time [s]", "share of solve time"],
-                       [[name, float(r.solve_time_s), float(r.share)] for name, r in shares.iterrows()]))
-    print(f"sweeps {sweeps_s:.1f} s, figures {figures_s:.1f} s (the report computed meanwhile), "
-          f"total {time.perf_counter() - tic:.1f} s; "
-          f"{len(paths)} figures and {report} in {out_dir}")
     return 0
 
 
@@ -362,14 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_executor_arguments(p)
     p.set_defaults(handler=cmd_compare)
 
-    p = sub.add_parser("reproduce", help="every figure scenario x every installed solver: tables, figures, report.md")
-    p.add_argument("--out", metavar="DIR", type=nonempty_path,
-                   help="output directory (default results, or results/quick with --quick)")
-    add_solver_argument(p, "solvers (default: every installed one)")
-    add_option_argument(p)
-    add_quick_argument(p, QUICK_FREQUENCIES, QUICK_RUNS)
-    add_executor_arguments(p)
-    p.set_defaults(handler=cmd_reproduce)
+    add_reproduce_command(sub)
     add_benchmark_commands(sub)
     parser.commands = list(sub.choices)  # for the one-line refusal of no command
     return parser

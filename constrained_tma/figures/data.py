@@ -170,9 +170,11 @@ def range_error_ratios(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
     (figures 9a, 9b), per (amplitude, frequency).
 
     ``mean``: ``|mean(err_range | mode)| / |mean(err_range | unconstrained)|``, the improvement
-    in mean (bias) range error; ``variance``: ratio of sample variances (ddof 1, needs two pairs).
-    Masked where the unconstrained |mean| is at or below the range floor, or its variance at or
-    below the floor squared.
+    in mean (bias) range error; ``mean_abs``: ``mean(|err_range| | mode) / mean(|err_range| |
+    unconstrained)`` (figure 9a read as the typical error: under a random phase the mean error is
+    near zero and its ratio undecided); ``variance``: ratio of sample variances (ddof 1, needs two
+    pairs). Masked where the unconstrained |mean| (mean |error|) is at or below the range floor, or
+    its variance at or below the floor squared.
     """
     pairs = _paired(rows, mode)
     keys = [pairs["amplitude"], pairs["frequency"]]
@@ -180,8 +182,10 @@ def range_error_ratios(rows: pd.DataFrame, mode: str) -> pd.DataFrame:
     con = pairs["err_range_con"].groupby(keys)
     floor = pd.Series(ratio_floor("range", pairs["true_range_unc"], 0.0), index=pairs.index).groupby(keys).mean()
     mean_unc, var_unc = unc.mean().abs(), unc.var(ddof=1)
+    abs_unc = pairs["err_range_unc"].abs().groupby(keys).mean()
     out = pd.DataFrame({
         "mean": (con.mean().abs() / mean_unc).where(mean_unc > floor),
+        "mean_abs": (pairs["err_range_con"].abs().groupby(keys).mean() / abs_unc).where(abs_unc > floor),
         "variance": (con.var(ddof=1) / var_unc).where(var_unc > floor**2),
     })
     return out.reindex(_grid(rows))
@@ -316,11 +320,16 @@ def _variance(values, axis=-1):
     return np.var(values, axis=axis, ddof=1)
 
 
-RANGE_STATISTICS = {"mean": _abs_mean, "variance": _variance}  # figure 9a, 9b
+def _mean_abs(values, axis=-1):
+    return np.mean(np.abs(values), axis=axis)
+
+
+RANGE_STATISTICS = {"mean": _abs_mean, "mean_abs": _mean_abs, "variance": _variance}  # figure 9a, 9a_abs, 9b
 
 
 def range_ratio_points(rows: pd.DataFrame, mode: str, statistic: str) -> pd.DataFrame:
-    """Figure 9a (``statistic="mean"``) or 9b (``"variance"``) for one solver and ``mode``, per
+    """Figure 9a (``statistic="mean"``; ``"mean_abs"``: of mean |error|) or 9b (``"variance"``) for one
+    solver and ``mode``, per
     (amplitude, frequency): ``ratio`` (:func:`range_error_ratios`, NaN where ``exact``: the
     constrained |mean| at or below the range floor, its variance at or below the floor
     squared), ``low``/``high`` (95% paired bootstrap interval of the ratio,

@@ -100,15 +100,17 @@ def speed_figure(spec: Spec, table, solver, ax, theory) -> Panel:
 
 
 def range_ratio_figure(spec: Spec, statistic: str, table, solver, ax, theory) -> Panel:
-    """Figures 9a (mean range error) and 9b (range error variance), constrained / unconstrained,
-    with the 95% paired bootstrap interval of each ratio."""
+    """Figures 9a (mean range error; ``mean_abs``: mean |range error|) and 9b (range error
+    variance), constrained / unconstrained, with the 95% paired bootstrap interval of each ratio."""
     name, rows = solver_rows(spec, table, solver)
     modes = constrained_modes(rows)
     colors = mode_colors([UNCONSTRAINED, *modes])
     suffix, in_title = amplitude_text(spec, list(pd.unique(rows["amplitude"])))
-    what = {"mean": "|mean range error|", "variance": "range error variance"}[statistic]
-    floor = (f"masked where unconstrained |mean| <= {RATIO_FLOOR_RTOL:g} R_true" if statistic == "mean"
-             else f"masked where unconstrained variance <= ({RATIO_FLOOR_RTOL:g} R_true)²")
+    what = {"mean": "|mean range error|", "mean_abs": "mean |range error|",
+            "variance": "range error variance"}[statistic]
+    floor = {"mean": f"masked where unconstrained |mean| <= {RATIO_FLOOR_RTOL:g} R_true",
+             "mean_abs": f"masked where unconstrained mean |error| <= {RATIO_FLOOR_RTOL:g} R_true",
+             "variance": f"masked where unconstrained variance <= ({RATIO_FLOOR_RTOL:g} R_true)²"}[statistic]
     panel = Panel("", RATIO_LABEL.format(what), log_y=True, solver=name, legend_title=floor)
     failed = local = exact = undefined = 0
     counts = []

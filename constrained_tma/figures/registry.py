@@ -84,7 +84,8 @@ from .titles import DISTORTION as _DISTORTION, MODEL_AMPLITUDE, ROTATION as _ROT
 __all__ = [
     "FIGURES", "OVERLAY_FIGURES", "RATIO_FIGURE", "FigureDataError", "TheoryCurve", "figure_theory",
     "draw_fig4", "draw_fig5", "draw_fig6a", "draw_fig6b", "draw_fig7a", "draw_fig7b", "draw_fig8", "draw_fig9a",
-    "draw_fig9b", "draw_efficiency", "draw_panels", "draw_ratio", "panel_stem", "paper_modes", "ratio_modes",
+    "draw_fig9a_abs", "draw_fig9b", "draw_efficiency", "draw_panels", "draw_ratio", "panel_stem", "paper_modes",
+    "ratio_modes",
     "ratio_stem", "PANEL_MAKERS", "FORMATS", "file_stem", "ratio_prepare",
 ]
 
@@ -179,6 +180,11 @@ draw_fig9a = _figure("fig9a", "fig8", "improvement in mean range error via speed
                      _DISTORTION, range_ratio_figure, "mean",
                      "|mean range error| constrained / unconstrained vs f_n per constrained mode, "
                      "with its 95% paired bootstrap interval.")
+draw_fig9a_abs = _figure("fig9a_abs", "fig8",
+                         "improvement in mean |range error| via speed constraint (Monte Carlo)", _DISTORTION,
+                         range_ratio_figure, "mean_abs",
+                         "mean |range error| constrained / unconstrained vs f_n per constrained mode (figure 9a "
+                         "read as the typical error, not the bias), with its 95% paired bootstrap interval.")
 draw_fig9b = _figure("fig9b", "fig8", "improvement in range error variance via speed constraint (Monte Carlo)",
                      _DISTORTION, range_ratio_figure, "variance",
                      "range error variance constrained / unconstrained vs f_n per constrained mode, "
@@ -198,6 +204,7 @@ FIGURES = {
     "fig7b": ("fig7", draw_fig7b),
     "fig8": ("fig8", draw_fig8),
     "fig9a": ("fig8", draw_fig9a),
+    "fig9a_abs": ("fig8", draw_fig9a_abs),
     "fig9b": ("fig8", draw_fig9b),
     "efficiency": ("crlb", draw_efficiency),
     "maneuver": ("maneuver", draw_maneuver),

@@ -27,12 +27,14 @@ import pandas as pd
 
 from ..analysis import theory
 from ..figures.registry import FIGURES, RATIO_FIGURE, ratio_stem
+from ..figures.studies import study_of
 from ..metrics import PARAMETERS
 from ..model.certificate import SADDLE_RTOL
 from ..scenario import UNCONSTRAINED, Scenario
 from ..study.comparison import COST_FLOOR, COST_GAP_TOL, TIME_SHIFT_MS, cost_gaps, shifted_geometric_mean
 from .markdown import MISSING, markdown_table
 from .sections import claims_section, monte_carlo_section, starts_section
+from .studies import study_section
 
 __all__ = ["mode_constraints", "modes_table", "summarize", "failures", "efficiency_tables", "environment",
            "write_report"]
@@ -162,7 +164,7 @@ def _figure_groups(figure_paths, scenarios=()) -> dict[str, list[tuple[str, Path
     ratio_prefixes = sorted(((ratio_stem(name, "", "")[:-1], name) for name in scenarios), reverse=True)
     for path in map(Path, figure_paths):
         key = next((k for k in FIGURES if path.stem == k or path.stem.startswith(f"{k}_")), None)
-        scenario = FIGURES[key][0] if key else ""
+        scenario = study_of(path.stem) or (FIGURES[key][0] if key else "")
         if path.stem.startswith(f"{RATIO_FIGURE}_"):  # the longest scenario name that prefixes it
             scenario = next((name for prefix, name in ratio_prefixes if path.stem.startswith(prefix)), "")
         groups.setdefault(scenario, []).append((path.stem, path))
@@ -230,6 +232,11 @@ def _report_scenario(name: str, table: pd.DataFrame, scenarios: dict) -> Scenari
     return scenario if name in scenarios or theory.describes(scenario, table) else None
 
 
+# Studies whose own section gives their Monte Carlo statistics (report/studies.py): no figure 8-9
+# interval table for them.
+OWN_STATISTICS = frozenset({"wrong_prior", "noise_mismodel", "consistency"})
+
+
 def _scenario_section(name: str, table: pd.DataFrame, scenario: Scenario | None = None) -> list[str]:
     """A scenario's section of the report but its figure links."""
     summary = summarize(table)
@@ -252,7 +259,8 @@ def _scenario_section(name: str, table: pd.DataFrame, scenario: Scenario | None 
               "### Optimality certificates (successful rows)", "", markdown_table(certificates(table)), ""]
     if scenario is not None:
         lines += _efficiency_section(table, scenario)
-    lines += monte_carlo_section(table)
+    if name not in OWN_STATISTICS:
+        lines += monte_carlo_section(table)
     return lines
 
 
@@ -297,7 +305,8 @@ def write_report(tables: dict[str, pd.DataFrame], out_dir, figure_paths=(),
              f"tangent space; worse minimum: the share of successes with a cost gap above {COST_GAP_TOL:g}.", ""]
     lines += claims_section(tables, scenarios)
     sections = {name: _scenario_section(name, table, _report_scenario(name, table, scenarios or {}))
-                + starts_section(table, (starts or {}).get(name)) for name, table in tables.items()}
+                + starts_section(table, (starts or {}).get(name)) + study_section(name, table)
+                for name, table in tables.items()}
     # The figures are linked last: ``figure_paths`` may be a callable that waits for them to be
     # drawn (``ctma reproduce`` computes the report while its workers draw).
     groups = _figure_groups(figure_paths() if callable(figure_paths) else figure_paths, tables)

@@ -35,7 +35,15 @@ def claims_section(tables: dict[str, pd.DataFrame], scenarios: dict | None = Non
     solver = claims_base.default_solver({k: tables[k] for k in CLAIM_SCENARIOS if k in tables})
     rows = {s: claims.evaluate(tables, s, scenarios) for s in solvers}
     shown = claims.claims_frame(rows[solver])
-    paper_estimator = " (the paper's estimator)" if solver == claims_base.PAPER_SOLVER else ""
+    paper = claims_base.PAPER_ITERATION
+    if paper in rows and paper != solver:
+        shown.insert(len(shown.columns), f"verdict, {paper}", [c.verdict for c in rows[paper]])
+    paper_estimator = (" (the default estimator: the paper's Householder Gauss-Newton with this toolkit's "
+                       "single-root slack, curvature rows, second-order correction and feasibility step, "
+                       "docs/solvers.md)" if solver == claims_base.DEFAULT_SOLVER else "")
+    if paper in rows and paper != solver:
+        paper_estimator += (f"; the last column is the paper's own iteration, `{paper}` (eq. 4.9's slack, none of "
+                            "those), by the same rules")
     lines = ["## Paper claims", "",
              f"The checkable statements of sections III and V, each decided by a stated rule from the tables "
              f"of `{'`, `'.join(n for n in CLAIM_SCENARIOS if n in tables)}` (`constrained_tma.claims.evaluate`). "
@@ -79,6 +87,8 @@ def monte_carlo_table(table: pd.DataFrame, mc: pd.DataFrame | None = None) -> pd
     shown["pairs"] = [str(int(p)) if c and np.isfinite(p) else "-" for p, c in zip(mc["pairs"], constrained)]
     shown["mean range error ratio (9a)"] = mc["mean_ratio"]
     shown[f"9a {_CI}"] = [interval_text(lo, hi) for lo, hi in zip(mc["mean_low"], mc["mean_high"])]
+    shown["mean abs range error ratio (9a_abs)"] = mc["abs_ratio"]
+    shown[f"9a_abs {_CI}"] = [interval_text(lo, hi) for lo, hi in zip(mc["abs_low"], mc["abs_high"])]
     shown["range error variance ratio (9b)"] = mc["variance_ratio"]
     shown[f"9b {_CI}"] = [interval_text(lo, hi) for lo, hi in zip(mc["variance_low"], mc["variance_high"])]
     return shown
@@ -89,13 +99,25 @@ def _holding_one(mc: pd.DataFrame) -> list[str]:
     lines = []
     for (solver, mode), rows in mc[mc["mode"] != UNCONSTRAINED].groupby(["solver", "mode"], sort=False):
         counts = []
-        for figure, stat in (("9a", "mean"), ("9b", "variance")):
+        for figure, stat in (("9a", "mean"), ("9a_abs", "abs"), ("9b", "variance")):
             low, high = rows[f"{stat}_low"], rows[f"{stat}_high"]
             defined = np.isfinite(low) & np.isfinite(high)
             counts.append(f"{figure} {int(((low <= 1) & (high >= 1) & defined).sum())} of {int(defined.sum())}")
         lines.append(f"- {solver}, {mode}: intervals holding 1 (no difference shown at {100 * LEVEL:g}%): "
                      f"{', '.join(counts)} grid points")
     return lines
+
+
+def _draws_text(table: pd.DataFrame) -> str:
+    """How the runs drew their phases, read from the rows' ``phase_deg``: shared by every f_n of a
+    run (``[sweep] draws = "per-run"``) or drawn per grid point (``"per-point"``)."""
+    phases = table["phase_deg"] if "phase_deg" in table.columns else pd.Series(dtype=float)
+    if phases.isna().all() or phases.nunique() <= 1:
+        return "one fixed phase for every run (no random phase)."
+    if (table.groupby("run")["phase_deg"].nunique() <= 1).all():
+        return ("each run's phase (and noise) draw serves every f_n of the run (`[sweep] draws = \"per-run\"`): "
+                "one unlucky draw shifts a whole curve; `draws = \"per-point\"` draws each f_n's own.")
+    return "each grid point of a run draws its own phase and noise (`[sweep] draws = \"per-point\"`)."
 
 
 def monte_carlo_section(table: pd.DataFrame) -> list[str]:
@@ -112,9 +134,12 @@ def monte_carlo_section(table: pd.DataFrame) -> list[str]:
             f"- mean speed (figure 8): mean of S_hat over the successful runs (`runs`), shown as "
             f"(mean S_hat - S_true) / S_true; its interval from {RESAMPLES} bootstrap resamples of those runs "
             "(`constrained_tma.analysis.uncertainty.mean_ci`).",
-            "- ratios (figure 9): |mean(e_con)| / |mean(e_unc)| (9a) and var(e_con) / var(e_unc) (9b) of the range "
+            "- ratios (figure 9): |mean(e_con)| / |mean(e_unc)| (9a), mean(|e_con|) / mean(|e_unc|) (9a_abs, "
+            "figure `fig9a_abs`: under a random phase the mean error is near zero and 9a's ratio mostly "
+            "undecided; the mean |error| is the typical error) and var(e_con) / var(e_unc) (9b) of the range "
             "error at t = 0 over the runs where both modes succeeded (`pairs`), resampled as pairs "
             "(`ratio_ci`). An interval holding 1 shows no difference at this number of runs.",
+            f"- draws: {_draws_text(table)}",
             *_holding_one(mc), "",
             "<details><summary>Per grid point</summary>", "", markdown_table(shown, missing="-"), "",
             "</details>", ""]

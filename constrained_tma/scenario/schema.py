@@ -49,6 +49,7 @@ UNCONSTRAINED = "unconstrained"
 # of [estimator.perturbation].
 PRESUMPTIONS = ("straight", "tow-path", "true", "perturbed")
 LEG_KEYS = ("start_s", "heading_deg", "turn_rate_deg_s", "turn")
+DRAWS = ("per-run", "per-point")   # [sweep] draws (docs/scenarios.md)
 # Default size limits (module docstring); [sweep] max_tasks and [sampling] max_samples raise them.
 MAX_TASKS = 1_000_000
 MAX_SAMPLES = 100_000
@@ -111,6 +112,8 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, Any]]] = {
         "turn_deg": ("grid", None, None),  # first leg's heading change (deg); default: the leg's own
         "runs": ("int", 1, (lambda v: v >= 1, "must be >= 1")),
         "seed": ("int", 0, (_nonneg, "must be >= 0")),
+        # Monte Carlo draws: "per-run" (every grid point of a run shares them) or "per-point"
+        "draws": ("str", "per-run", (lambda v: v in DRAWS, f"must be one of {', '.join(DRAWS)}")),
         "max_tasks": ("int", None, (lambda v: v >= 1, "must be >= 1")),  # default MAX_TASKS
     },
 }

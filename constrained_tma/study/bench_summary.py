@@ -1,8 +1,12 @@
 """The benchmark's scores: each row against the reference, and the metrics per solver and preset.
 
 The best known cost of a problem is the reference's (:func:`~constrained_tma.study.benchmark.reference`)
-or, where a benchmark row found a lower one (a success, feasible), that row's: the rows that
-beat the reference are counted (``beat_reference``), never hidden. A row *reached the
+or, where a benchmark row found a lower one (a success, and as feasible as the reference: its
+violation at most the reference's or :data:`BEST_VIOLATION`), that row's: the rows that beat the
+reference are counted (``beat_reference``), never hidden. The feasibility condition matters: a
+``low_accuracy`` success may sit up to the front door's feasibility tolerance outside an active
+bound, and under a steep equality (a wrong speed prior) that buys up to 25% of the cost (measured
+on ``tma``); such a row is no better minimum and does not move the best known cost. A row *reached the
 reference* when it succeeded with a cost gap ``(cost - best) / max(|best|, COST_FLOOR)`` of at
 most :data:`REACHED_RTOL` (the report's local-minimum tolerance); a success beyond it stopped
 at a worse point (``worse_minimum``). A profile counts a problem solved when the reference was
@@ -27,9 +31,10 @@ import pandas as pd
 
 from .comparison import COST_FLOOR, COST_GAP_TOL, TIME_SHIFT_MS, shifted_geometric_mean
 
-__all__ = ["ITERATION_SHIFT", "REACHED_RTOL", "hard_problems", "scored", "summary", "tasks"]
+__all__ = ["BEST_VIOLATION", "ITERATION_SHIFT", "REACHED_RTOL", "hard_problems", "scored", "summary", "tasks"]
 
 REACHED_RTOL = COST_GAP_TOL
+BEST_VIOLATION = 1e-9      # a row this feasible (or as feasible as the reference) may set the best known cost
 ITERATION_SHIFT = 1.0
 _TASK = ["set", "problem", "solver", "preset"]
 
@@ -51,14 +56,15 @@ def scored(table: pd.DataFrame, reference: pd.DataFrame) -> pd.DataFrame:
     extra = [c for c in reference.columns if c not in rows.columns or c in ("set", "problem")]
     rows = rows.merge(reference[extra], on=["set", "problem"], how="left")
     ok = rows["success"] & rows["applicable"]
-    found = rows["cost"].where(ok).groupby(rows["problem"]).transform("min")
+    exact = ok & (rows["max_violation"] <= np.maximum(rows["ref_max_violation"].fillna(0.0), BEST_VIOLATION))
+    found = rows["cost"].where(exact).groupby(rows["problem"]).transform("min")
     rows["best_cost"] = np.fmin(rows["ref_cost"], found)
     scale = np.maximum(rows["best_cost"].abs(), COST_FLOOR)
     rows["gap"] = (rows["cost"] - rows["best_cost"]) / scale
     rows["reached"] = ok & (rows["gap"] <= REACHED_RTOL)
     rows["worse_minimum"] = ok & ~rows["reached"]
-    rows["beat_reference"] = ok & ((rows["ref_cost"] - rows["cost"]) / scale > REACHED_RTOL)
-    rows["beat_reference"] |= ok & rows["ref_cost"].isna()
+    rows["beat_reference"] = exact & ((rows["ref_cost"] - rows["cost"]) / scale > REACHED_RTOL)
+    rows["beat_reference"] |= exact & rows["ref_cost"].isna()
     return rows
 
 

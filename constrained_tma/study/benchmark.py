@@ -208,7 +208,8 @@ def run_benchmark(testset: TestSet, solvers, presets=("default",), *, overrides:
     keys = [(testset.name, p.id, s, preset, r) for p in testset.problems for preset in presets for s in solvers
             for r in range(repeats)]
     provenance = {"set": testset.name, "source": testset.source, "version": testset.version, "digest": testset.digest,
-                  "overrides": overrides or {}, "starts": starts, "presets": PRESETS, "table": BENCH_TABLE,
+                  "overrides": overrides or {}, "starts": starts, "presets": PRESETS, "options": options,
+                  "table": BENCH_TABLE,
                   "key": list(BENCH_KEY)}
 
     def make(part, done):

@@ -20,9 +20,10 @@ reference time: ``err_range``/``err_bearing`` are at t = 0 (the contract), and
 ``err_range_end``/``err_bearing_end`` (with the truth's ``true_range_end``/``true_bearing_end``)
 at the last sample time, the end of the window.
 
-Seeds come from ``numpy.random.SeedSequence([sweep_seed, run])``: a row depends on its key
-alone, never on the executor, the batching or the order of completion. The noise levels of a
-run share its draws (scaled by the level), so levels compare like with like.
+Seeds come from ``numpy.random.SeedSequence([sweep_seed, run])`` (with ``[sweep] draws =
+"per-point"`` also the bits of the frequency and amplitude: :func:`realization_seed`): a row
+depends on its key alone, never on the executor, the batching or the order of completion. The
+noise levels of a run share its draws (scaled by the level), so levels compare like with like.
 
 Realizations are grouped into batches (several per batch, so per-task overhead stays small);
 an executor runs the batches and the store writes each finished batch as one part, so a
@@ -48,13 +49,14 @@ from ..dispatch import solve
 from ..model.result import Result
 from ..numerics.failures import NUMERICAL_FAILURES, PROGRAMMING_ERRORS
 from ..scenario import Scenario, load_scenario
+from ..scenario.seeds import point_seed, realization_seed
 from .executors import Executor, SerialExecutor, drive
 from .rows import describe_constraints, noise_level, row, turn
 from .storage import KEY, TABLE_VERSION, TableStore, to_frame
 
 __all__ = ["Batch", "Realization", "batch_size", "check_solvers", "coarsen", "describe_constraints", "plan",
-           "provenance", "realization_seed", "run_batch", "solve_realization", "solver_availability", "sort_table", "sweep",
-           "task_keys", "task_pairs", "time_shares", "unsupported"]
+           "point_seed", "provenance", "realization_seed", "run_batch", "solve_realization", "solver_availability",
+           "sort_table", "sweep", "task_keys", "task_pairs", "time_shares", "unsupported"]
 
 # Realizations per batch: at most this many (a part file per batch; an interrupt loses the
 # batches in flight), and about four batches per worker so the load stays balanced.
@@ -62,15 +64,6 @@ MAX_BATCH = 16
 BATCHES_PER_WORKER = 4
 # Solvers whose tasks of a batch are solved by one solve_batch call (the compiled loop over stacks).
 BATCHED = ("gauss-newton",)
-
-
-def realization_seed(seed: int, run: int) -> np.random.SeedSequence:
-    """The seed of Monte Carlo run ``run`` of a sweep seeded ``seed``.
-
-    Keyed by (seed, run) only: every frequency, amplitude, noise level, mode and solver of a
-    run sees the same draws (phase first, then the delay noise), whatever the execution order.
-    """
-    return np.random.SeedSequence([seed, run])
 
 
 @dataclass(frozen=True)
@@ -162,8 +155,8 @@ def _first_case(scenario: Scenario, attempts: int = 8):
     for (f, a, s, t, run), _ in zip(_grid(scenario), range(attempts)):
         try:
             with np.errstate(all="ignore"):
-                return scenario.realize(f, a, seed=realization_seed(scenario.sweep["seed"], run), delay_std_s=s,
-                                        turn_deg=t)
+                seed = point_seed(scenario, scenario.sweep["seed"], run, f, a)
+                return scenario.realize(f, a, seed=seed, delay_std_s=s, turn_deg=t)
         except PROGRAMMING_ERRORS:
             raise
         except NUMERICAL_FAILURES:
@@ -213,7 +206,8 @@ def _solve_points(scenario: Scenario, points, options: dict, seed: int | None = 
     cases, failures = [], {}
     for k, point in enumerate(points):
         try:
-            cases.append(scenario.realize(point.frequency, point.amplitude, seed=realization_seed(seed, point.run),
+            cases.append(scenario.realize(point.frequency, point.amplitude,
+                                          seed=point_seed(scenario, seed, point.run, point.frequency, point.amplitude),
                                           delay_std_s=noise_level(scenario, point), turn_deg=turn(scenario, point)))
         except PROGRAMMING_ERRORS:
             raise

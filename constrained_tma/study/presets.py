@@ -15,18 +15,21 @@ scipy-lsq       ftol = xtol = gtol                       1e-5         1e-8      
 scipy-slsqp     ftol (absolute, on PI / 2)               1e-6         1e-12        1e-14
 ==============  =======================================  ===========  ===========  =============
 
-``default`` is each solver's own defaults (``Solver.defaults``: what ``ctma.solve`` runs);
-``low_accuracy`` about 4-6 digits of the cost, ``high_accuracy`` as far as round-off allows
-(the cost of the paper's problems is known to about 1e-12 relative: a tolerance below that
-only runs into round-off: gauss-newton at ``rtol = 1e-13`` stalls on 7 of the 261 ``paper``
-problems, its model predicting a decrease that no halving can realize, and succeeds on all of
-them at 1e-12). ``scipy-lsq`` and SLSQP's ``ftol`` are as close to the
-others' meaning as their tests allow: least_squares' ``ftol`` is a relative cost change,
-SLSQP's ``acc`` an absolute one on ``PI / 2`` (whose minimum is about N on noisy problems).
+A variant takes its family's row (``gauss-newton-paper`` gauss-newton's). ``default`` is each
+solver's own defaults (``Solver.defaults``: what ``ctma.solve`` runs); ``low_accuracy`` about
+4-6 digits of the cost, ``high_accuracy`` as far as round-off allows (the cost of the paper's
+problems is known to about 1e-12 relative: a tolerance below that only runs into round-off:
+gauss-newton at ``rtol = 1e-13`` stalls on 7 of the 261 ``paper`` problems, its model predicting
+a decrease that no halving can realize, and succeeds on all of them at 1e-12). ``scipy-lsq`` and
+SLSQP's ``ftol`` are as close to the others' meaning as their tests allow: least_squares'
+``ftol`` is a relative cost change, SLSQP's ``acc`` an absolute one on ``PI / 2`` (whose minimum
+is about N on noisy problems).
 ``ctma benchmark --option KEY=VALUE`` overrides a preset's value (for every selected solver that has KEY).
 """
 
 from __future__ import annotations
+
+from ..solvers import VARIANTS
 
 __all__ = ["PRESETS", "preset_options"]
 
@@ -56,4 +59,6 @@ def preset_options(preset: str, solvers, overrides: dict | None = None) -> dict[
     if preset not in PRESETS:
         raise ValueError(f"unknown settings preset {preset!r}; presets: {', '.join(PRESETS)}")
     overrides = overrides or {}
-    return {s: {**PRESETS[preset].get(s, {}), **overrides.get(s, {})} for s in solvers}
+    table = PRESETS[preset]
+    # a variant (gauss-newton-paper) takes its family's tolerances: the same options, other defaults
+    return {s: {**table.get(s, table.get(VARIANTS.get(s, s), {})), **overrides.get(s, {})} for s in solvers}

@@ -40,7 +40,7 @@ from importlib import resources
 from pathlib import Path
 
 from ..scenario import Scenario, ScenarioError, load_scenario
-from .harness import coarsen, realization_seed
+from .harness import coarsen, point_seed
 from .tma_set import TMA_VERSION, tma_problems
 
 __all__ = ["BUILT_IN_SETS", "BenchProblem", "TestSet", "TestSetError", "load_set", "paper_set", "read_set",
@@ -109,8 +109,9 @@ class TestSet:
     def realize(self, problem: BenchProblem):
         """``(Problem, truth)`` of ``problem``, as the sweep realizes its grid point."""
         scenario = self.scenario(problem.scenario)
-        case = scenario.realize(problem.frequency, problem.amplitude, seed=realization_seed(problem.seed, problem.run),
-                                delay_std_s=problem.delay_std_s, turn_deg=problem.turn_deg)
+        seed = point_seed(scenario, problem.seed, problem.run, problem.frequency, problem.amplitude)
+        case = scenario.realize(problem.frequency, problem.amplitude, seed=seed, delay_std_s=problem.delay_std_s,
+                                turn_deg=problem.turn_deg)
         return case.modes[problem.mode], case.truth
 
     def subset(self, ids) -> "TestSet":

@@ -173,6 +173,20 @@ class GaussNewton(Solver):
         return gauss_newton_batch.run([problem], x0[None, :], options)[0]
 
 
+# The paper's iteration (module docstring, "The paper's iteration"): eq. 4.9's slack, no curvature
+# rows, no second-order correction, no feasibility step.
+PAPER_OPTIONS = {"slack": "paper", "curvature": False, "second_order_correction": False, "feasibility_step": False}
+
+
+class GaussNewtonPaper(GaussNewton):
+    """``gauss-newton-paper``: the same loop with the paper's options as its defaults
+    (:data:`PAPER_OPTIONS`), registered under its own name so that tables, figures and the claims
+    show the paper's iteration beside the default; every option can still be set."""
+
+    name = "gauss-newton-paper"
+    defaults = {**GaussNewton.defaults, **PAPER_OPTIONS}
+
+
 def warm_up() -> None:
     """Compile the loop (or load it from numba's cache) with the default options: see
     :func:`.batch.warm_up`."""
