@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 from scipy.optimize import brentq
 
 from ..analysis.fix import bearing_bias, perturbed_delays, perturbed_fix, range_bias, shape_lateral
@@ -26,9 +27,9 @@ from ..model.geometry import array_frame
 from ..scenario import UNCONSTRAINED, load_scenario
 from .base import DEVIATES, PARTLY, REPRODUCED, NotEvaluated, from_tests, scenario_rows, speed_curve
 
-__all__ = ["BEARING_RTOL", "LARGE_ERROR", "POLE_FRACTIONS", "PRINTED_BETA", "PRINTED_DELTA", "PRINTED_THETA",
-           "ROTATIONS", "THRESHOLD", "UNBOUNDED_FACTOR", "concave_convex_verdict", "exact_pole", "paper_fix",
-           "printed_bearing_bias", "printed_verdict", "scenario_geometry", "specs", "threshold_verdict",
+__all__ = ["BEARING_RTOL", "LARGE_ERROR", "largest_speed_errors", "POLE_FRACTIONS", "PRINTED_BETA", "PRINTED_DELTA",
+           "PRINTED_THETA", "ROTATIONS", "THRESHOLD", "UNBOUNDED_FACTOR", "concave_convex_verdict", "exact_pole",
+           "paper_fix", "printed_bearing_bias", "printed_verdict", "scenario_geometry", "specs", "threshold_verdict",
            "tolerance_verdict"]
 
 POLE_FRACTIONS = (1e-4, 1e-3, 1e-2, 0.1, 0.5, 0.9, 0.99, 0.999)  # |delta| over cos(beta) / (2 rho), claim 11
@@ -199,23 +200,36 @@ def _printed_bearing(scenarios):
             "printed 1 + (3 cos^2(beta) - 2)/(2 rho^2))"), printed_verdict(printed_errors, corrected_errors)
 
 
+def largest_speed_errors(rows: pd.DataFrame, unsolved: str = "raise") -> pd.DataFrame:
+    """Per amplitude of one solver's unconstrained rows (claim 14; the report's section on the
+    ``large_distortion`` sweep): ``amplitude``, ``rho_delta`` ((d/L)(R/L), R the true range at
+    t = 0), ``largest`` (the largest |S_hat - S_true| / S_true over f_n of the run-mean curve),
+    ``at`` (its f_n), ``failed`` and ``solves``. An amplitude without a successful row raises
+    :class:`NotEvaluated` (``unsolved="raise"``) or is left out (``"skip"``)."""
+    rows = rows[rows["mode"] == UNCONSTRAINED]
+    out = []
+    for a in sorted(float(a) for a in np.unique(rows["amplitude"].to_numpy(dtype=float))):
+        mine = rows[np.isclose(rows["amplitude"], a, rtol=1e-9, atol=0.0)]
+        if unsolved == "skip" and not mine["success"].astype(bool).any():
+            continue
+        curve = speed_curve(rows, a).abs()
+        out.append({"amplitude": a, "rho_delta": a * float(mine["true_range"].mean()), "largest": float(curve.max()),
+                    "at": float(curve.idxmax()), "failed": int((~mine["success"].astype(bool)).sum()),
+                    "solves": len(mine)})
+    return pd.DataFrame(out, columns=["amplitude", "rho_delta", "largest", "at", "failed", "solves"])
+
+
 def _large_distortion(tables, solver):
     rows = scenario_rows(tables, "large_distortion", solver)
-    rows = rows[rows["mode"] == UNCONSTRAINED]
-    if rows.empty:
+    if not (rows["mode"] == UNCONSTRAINED).any():
         raise NotEvaluated("no unconstrained rows in `large_distortion`")
-    amplitudes = sorted(float(a) for a in np.unique(rows["amplitude"].to_numpy(dtype=float)))
-    products, largest, parts = [], [], []
-    for a in amplitudes:
-        mine = rows[np.isclose(rows["amplitude"], a, rtol=1e-9, atol=0.0)]
-        curve = speed_curve(rows, a).abs()
-        products.append(a * float(mine["true_range"].mean()))
-        largest.append(float(curve.max()))
-        failed = int((~mine["success"].astype(bool)).sum())
-        note = f", {failed} of {len(mine)} solves failed" if failed else ""
-        parts.append(f"{products[-1]:.3g}: {largest[-1]:.3g} at f_n = {curve.idxmax():.3g}{note}")
+    found = largest_speed_errors(rows)
+    products, largest, parts = found["rho_delta"].tolist(), found["largest"].tolist(), []
+    for row in found.itertuples():
+        note = f", {row.failed} of {row.solves} solves failed" if row.failed else ""
+        parts.append(f"{row.rho_delta:.3g}: {row.largest:.3g} at f_n = {row.at:.3g}{note}")
     verdict = threshold_verdict(products, largest)
-    count = rows["frequency"].nunique()
+    count = rows.loc[rows["mode"] == UNCONSTRAINED, "frequency"].nunique()
     return (f"largest |S_hat - S_true|/S_true over {count} f_n, by (d/L)(R/L): {'; '.join(parts)}. Very large "
             f"(>= {LARGE_ERROR:g}) at {sum(v >= LARGE_ERROR for v in largest)} of {len(largest)} amplitudes"
             + ("; the errors grow with rho delta without a step at 1" if verdict == PARTLY else "")), verdict

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import pandas as pd
 
+from ..claims.section3 import largest_speed_errors
 from ..scenario import UNCONSTRAINED
 from .consistency import consistency_section
 from .markdown import markdown_table
@@ -22,23 +23,21 @@ __all__ = ["large_distortion_section", "per_point_section", "study_section"]
 
 def large_distortion_section(table: pd.DataFrame) -> list[str]:
     """"### Speed errors up to rho delta = 2": per solver and amplitude, the largest unconstrained
-    |S_hat - S_true| / S_true over f_n and where it is (claim 14 reads the same numbers)."""
-    mine = table[table["mode"] == UNCONSTRAINED]
-    ok = mine[mine["success"].astype(bool)]
+    |S_hat - S_true| / S_true over f_n and where it is (claim 14's numbers,
+    :func:`~constrained_tma.claims.section3.largest_speed_errors`)."""
+    ok = table[(table["mode"] == UNCONSTRAINED) & table["success"].astype(bool)]
     if ok.empty:
         return []
-    failed = (~mine["success"].astype(bool)).groupby([mine["solver"], mine["amplitude"]]).sum()
-    rows = []
-    for (solver, amplitude), block in ok.groupby(["solver", "amplitude"], sort=False):
-        error = ((block["est_speed"] - block["true_speed"]) / block["true_speed"]).abs()
-        top = error.idxmax()
-        rows.append({"solver": solver, "d/L": amplitude, "rho delta": float(amplitude * block["true_range"].mean()),
-                     "largest |speed error| / S_true": float(error.max()), "at f_n": float(block.loc[top, "frequency"]),
-                     "failed f_n": int(failed.get((solver, amplitude), 0))})
+    parts = [largest_speed_errors(table[table["solver"] == solver], unsolved="skip").assign(solver=solver)
+             for solver in pd.unique(ok["solver"])]
+    found = pd.concat(parts, ignore_index=True)
+    shown = pd.DataFrame({"solver": found["solver"], "d/L": found["amplitude"], "rho delta": found["rho_delta"],
+                          "largest |speed error| / S_true": found["largest"], "at f_n": found["at"],
+                          "failed f_n": found["failed"]})
     return ["### Speed errors up to rho delta = 2 (claim 14)", "",
             "Figure 4's set-up (distortion, noise-free, unconstrained) at d/L up to 0.025, rho delta = (d/L)(R/L) "
             "from 0.08 to 2: the paper says 'for (d/L)(R/L) > 1, very large speed errors are generated'.", "",
-            markdown_table(pd.DataFrame(rows)), ""]
+            markdown_table(shown), ""]
 
 
 def per_point_section(table: pd.DataFrame) -> list[str]:

@@ -51,6 +51,17 @@ def _step(values: np.ndarray, applicable: int) -> Profile:
     return x, np.cumsum(counts) / float(applicable)
 
 
+def _steps(matrix: np.ndarray, solvers) -> dict[str, Profile]:
+    """Each solver's (column's) step function over its applicable (non-NaN) problems; a solver
+    with none is left out."""
+    out = {}
+    for j, solver in enumerate(solvers):
+        applicable = int(np.count_nonzero(~np.isnan(matrix[:, j])))
+        if applicable:
+            out[str(solver)] = _step(matrix[:, j], applicable)
+    return out
+
+
 def _floored(values: pd.DataFrame, floor: float) -> np.ndarray:
     if not floor > 0:
         raise ValueError(f"floor must be > 0, got {floor!r}")
@@ -83,12 +94,7 @@ def performance_profile(values: pd.DataFrame, floor: float = TIME_FLOOR) -> dict
     with np.errstate(invalid="ignore", divide="ignore"):
         ratios = np.where(solved & np.isfinite(best)[:, None], v / best[:, None], np.inf)
     ratios[np.isnan(v)] = np.nan
-    out = {}
-    for j, solver in enumerate(values.columns):
-        applicable = int(np.count_nonzero(~np.isnan(ratios[:, j])))
-        if applicable:
-            out[str(solver)] = _step(ratios[:, j], applicable)
-    return out
+    return _steps(ratios, values.columns)
 
 
 def profile_at(profile: Profile, taus) -> np.ndarray:
@@ -113,13 +119,7 @@ def data_profile(values: pd.DataFrame, floor: float = TIME_FLOOR) -> dict[str, P
     solver, floored at ``floor`` (a log budget axis has no 0), sorted, ``d[i]`` the share of its
     applicable (non-NaN) problems solved within the budget ``b[i]`` (metric ``<= b[i]``). Empty
     arrays for a solver that solved nothing; a solver with no applicable problem is left out."""
-    v = _floored(values, floor)
-    out = {}
-    for j, solver in enumerate(values.columns):
-        applicable = int(np.count_nonzero(~np.isnan(v[:, j])))
-        if applicable:
-            out[str(solver)] = _step(v[:, j], applicable)
-    return out
+    return _steps(_floored(values, floor), values.columns)
 
 
 def solved_matrix(table: pd.DataFrame, metric: str, solved_column: str = "solved", problem: str = "problem",
