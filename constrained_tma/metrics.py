@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .model.covariance import POLAR
 from .model.geometry import bearing_deg, wrap_deg
 from .model.problem import Problem
 
-PARAMETERS = ("range", "bearing", "speed", "course")
+PARAMETERS = POLAR
 # Sensors within this distance (in L) of the t = 0 axis line count as collinear on it.
 COLLINEAR_ATOL = 1e-9
 

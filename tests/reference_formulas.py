@@ -35,7 +35,14 @@ def residuals(problem, x) -> np.ndarray:
     """``f = (tau_measured - tau_model(x)) / sigma``, eq. (4.3), interleaved per sample."""
     _, R = _to_sensors(problem, x)
     model = np.stack([R[:, 1] - R[:, 0], R[:, 2] - R[:, 1]], axis=1) / problem.sound_speed
-    return ((problem.delays - model) / problem.sigma).reshape(-1)
+    return ((problem.delays - model) / _sigma(problem)).reshape(-1)
+
+
+def _sigma(problem) -> np.ndarray:
+    """Each delay's std (N, 2) from ``problem.sigma``: one number, or (N,) per sample, or (N, 2)."""
+    sigma = np.asarray(problem.sigma, dtype=float)
+    n = problem.times.size
+    return np.broadcast_to(sigma[:, None] if sigma.shape == (n,) else sigma, (n, 2))
 
 
 def jacobian(problem, x) -> np.ndarray:
@@ -44,7 +51,7 @@ def jacobian(problem, x) -> np.ndarray:
     unit = d / R[..., None]
     dtau = np.stack([unit[:, 1] - unit[:, 0], unit[:, 2] - unit[:, 1]], axis=1) / problem.sound_speed  # (N,2,2)
     t = problem.times[:, None, None]
-    return -np.concatenate([dtau, t * dtau], axis=2).reshape(-1, 4) / problem.sigma
+    return -(np.concatenate([dtau, t * dtau], axis=2) / _sigma(problem)[..., None]).reshape(-1, 4)
 
 
 def cost(problem, x) -> float:

@@ -91,7 +91,7 @@ MALFORMED = {  # id -> (argv, text the one line must contain); {dir}, {csv}, {ju
     "table-text-named-parquet": (["figure", "fig6a", "--from", "{junk}"], "not a sweep table"),
     "unknown-flag": (["sweep", "fig6", "--frequency", "2"], "unrecognized arguments: --frequency 2"),
     "no-command": ([], "ctma: error: a command is required: scenarios, solvers, solve, sweep, figure, compare, "
-                       "reproduce, benchmark, hard-set (see ctma --help)"),
+                       "reproduce, benchmark, hard-set, estimate, record (see ctma --help)"),
     "seed-beyond-int64": (["solve", "fig6", "--seed", str(2**70)], "argument --seed: must be an integer <= 2**63 - 1"),
     "seed-2-63": (["solve", "fig6", "--seed", str(2**63)], "argument --seed: must be an integer <= 2**63 - 1"),
     "run-2-64": (["solve", "fig6", "--run", str(2**64)], "argument --run: must be an integer <= 2**63 - 1"),

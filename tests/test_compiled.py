@@ -310,7 +310,7 @@ def test_a_subclass_of_the_built_in_functional_is_called_back():
     twice = Scaled(q.name, q.kind, q.matrix, q.offset, q.unit)
     assert gauss_newton_batch.stack_key(problem) is not None
     changed = SimpleNamespace(**{key: getattr(problem, key) for key in
-                                 ("samples", "sigma", "sound_speed", "times", "delays", "sensors")},
+                                 ("samples", "sigma", "delay_sigma", "sound_speed", "times", "delays", "sensors")},
                               bounds=(dataclasses.replace(problem.bounds[0], q=twice),))
     assert gauss_newton_batch.stack_key(changed) is None
     _, cons = gauss_newton_batch.pack([changed])

@@ -5,7 +5,7 @@ The imports are read from the source (the AST of every module of ``constrained_t
 ``solvers/``, imports inside functions included), not from what Python happens to have loaded.
 The layers, lowest first (docs/architecture.md)::
 
-    numerics < model < scenario, solvers < front door < analysis < study < claims, figures < report < cli
+    numerics < model < scenario, solvers < front door < analysis, recording < study < claims, figures < report < cli
 
 A module may import a module of its own layer folder or of a lower layer; two folders of one rank
 (scenario and solvers, claims and figures) do not import each other. A package ``__init__`` that only
@@ -30,7 +30,7 @@ PACKAGE = "constrained_tma"
 # (rank, layer folder): a module's folder is the first part of its name after the package
 # (``constrained_tma.figures.data`` -> ``figures``); the front door is the package root's own modules.
 RANKS = {
-    "numerics": 0, "model": 1, "scenario": 2, "solvers": 2, "front door": 3, "analysis": 4, "study": 5,
+    "numerics": 0, "model": 1, "scenario": 2, "solvers": 2, "front door": 3, "analysis": 4, "recording": 4, "study": 5,
     "claims": 6, "figures": 6, "report": 7, "cli": 8,
 }
 FRONT_DOOR = {PACKAGE, f"{PACKAGE}.dispatch", f"{PACKAGE}.batch", f"{PACKAGE}.metrics"}
@@ -45,6 +45,7 @@ DEFERRED = {
     (f"{PACKAGE}.cli.reproduce", f"{PACKAGE}.report.report"): "matplotlib (the report links the figures)",
     (f"{PACKAGE}.cli.main", f"{PACKAGE}.report.report"): "matplotlib (ctma compare's summary is the report's)",
     (f"{PACKAGE}.cli.benchmark", f"{PACKAGE}.report.benchmark"): "matplotlib: only ctma benchmark draws",
+    (f"{PACKAGE}.cli.estimate", f"{PACKAGE}.figures.track"): "matplotlib: only ctma estimate draws",
 }
 
 

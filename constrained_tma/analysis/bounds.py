@@ -7,7 +7,9 @@ Linearized least-squares bias
 
 Cramer-Rao bounds
     ``(J^T J)^-1`` and its speed-constrained counterpart (Stoica and Ng 1998), and standard
-    deviations of range, bearing, speed and course (:func:`crlb`, :func:`crlb_std`).
+    deviations of range, bearing, speed and course (:func:`crlb`, :func:`crlb_std`; the
+    propagation, :func:`polar_jacobian` and :func:`polar_std`, is
+    :mod:`constrained_tma.model.covariance`'s, re-exported here).
 
 Both take the arrays from the Problem: its delays were measured on the true array, its
 ``sensors`` are the presumed one; ``sensors=`` evaluates the model on another array (see
@@ -22,7 +24,7 @@ import dataclasses
 import numpy as np
 from scipy.linalg import solve_triangular
 
-from ..metrics import PARAMETERS
+from ..model.covariance import SINGULAR_RTOL, polar_jacobian, polar_std, projected_inverse
 from ..model.problem import STATE_SIZE, Problem
 
 __all__ = [
@@ -51,7 +53,7 @@ def _householder(matrix) -> tuple[np.ndarray, np.ndarray]:
     """Householder QR ``matrix = Q U`` (LAPACK geqrf), refusing a (numerically) singular U."""
     q, upper = np.linalg.qr(matrix)
     diag = np.abs(np.diag(upper))
-    if not np.all(np.isfinite(upper)) or diag.min() <= 1e-13 * diag.max():
+    if not np.all(np.isfinite(upper)) or diag.min() <= SINGULAR_RTOL * diag.max():
         raise ValueError("the Jacobian is rank-deficient: no information along some direction of the state")
     return q, upper
 
@@ -108,7 +110,8 @@ def crlb(problem: Problem, x, speed_fixed: bool = False, noise_std: float | None
     """Cramer-Rao lower bound (4, 4) on the covariance of an unbiased estimate of x.
 
     Unconstrained: ``(J^T J)^-1`` with ``J`` the Jacobian of the weighted residuals at x
-    (Householder QR ``J = Q U``, then ``U^-1 U^-T``). ``J`` is weighted by the Problem's
+    (Householder QR ``J = Q U``, then ``U^-1 U^-T``: :func:`constrained_tma.model.covariance.projected_inverse`,
+    the formula of every Result's covariance). ``J`` is weighted by the Problem's
     ``sigma``, which is the delays' noise std for a noisy scenario (``weight_std_s`` defaults
     to ``delay_std_s``): then ``J^T J`` is the Fisher information. When the weighting std
     differs from the noise std (noise-free scenarios weight with 5e-5 s, or an explicit
@@ -121,51 +124,19 @@ def crlb(problem: Problem, x, speed_fixed: bool = False, noise_std: float | None
     than the unconstrained bound. ``problem.speed_bounds`` is ignored: ``speed_fixed`` chooses.
     ``sensors``: the array ``J`` is evaluated on, default the presumed ``problem.sensors`` (pass
     ``Case.true_sensors`` for the array that measured the delays). Raises ``ValueError`` at ``v = 0`` (with ``speed_fixed``), for a non-positive
-    ``noise_std``, or when the Fisher information is singular.
+    ``noise_std``, or when the Fisher information is singular; ``noise_std`` with a per-delay
+    ``sigma`` (:attr:`~constrained_tma.model.problem.Problem.delay_sigma`) is refused.
     """
     if noise_std is not None and not float(noise_std) > 0.0:
         raise ValueError(f"noise_std must be positive (s), got {noise_std!r}")
-    basis = _state_basis(x, speed_fixed)
-    upper = _householder(_on_array(problem, sensors).jacobian(x) @ basis)[1]
-    root = basis @ solve_triangular(upper, np.eye(upper.shape[0]))  # B U^-1
+    if noise_std is not None and not problem.uniform_sigma:
+        raise ValueError("noise_std rescales one weighting std: this Problem has one sigma per delay, "
+                         "so pass noise_std=None (its sigma is then the delays' std)")
+    bound = projected_inverse(_on_array(problem, sensors).jacobian(x), _state_basis(x, speed_fixed))
+    if not np.all(np.isfinite(bound)):
+        raise ValueError("the Jacobian is rank-deficient: no information along some direction of the state")
     scale = 1.0 if noise_std is None else (float(noise_std) / problem.sigma) ** 2
-    return scale * (root @ root.T)
-
-
-def polar_jacobian(problem: Problem, x) -> np.ndarray:
-    """Jacobian (4, 4) of (range L, bearing deg, speed L/s, course deg) with respect to x.
-
-    The polar quantities of :func:`constrained_tma.metrics.polar_state`: range and true
-    bearing (clockwise from north) of r(0) from the middle sensor's assumed position at t = 0,
-    speed and course. The course row is NaN at ``v = 0``.
-    """
-    x = np.asarray(x, dtype=float)
-    east, north = x[:2] - problem.reference_frame()[0]
-    v_east, v_north = x[2], x[3]
-    rng, speed = float(np.hypot(east, north)), float(np.hypot(v_east, v_north))
-    deg = np.degrees(1.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.array([
-            [east / rng, north / rng, 0.0, 0.0],
-            [deg * north / rng**2, -deg * east / rng**2, 0.0, 0.0],  # d atan2(east, north)
-            [0.0, 0.0, v_east / speed, v_north / speed],
-            [0.0, 0.0, deg * v_north / speed**2, -deg * v_east / speed**2],
-        ])
-
-
-def polar_std(problem: Problem, x, covariance) -> dict[str, float]:
-    """Standard deviations of range (L), bearing (deg), speed (L/s), course (deg) from a state covariance.
-
-    First-order propagation ``G C G^T`` through :func:`polar_jacobian` at x. Valid while the
-    spread is small against the state; the speed is the first to break: with a course std
-    ``s_c`` (rad) the velocity spread across the track adds about ``S s_c^2 / 2`` to the speed
-    error at second order. In the paper's geometry at sigma = 5e-5 s (course std ~9 deg) the
-    first-order speed std is 1e-5 L/s while the Monte Carlo spread of ``|v|`` is 1.7e-4 L/s;
-    range, bearing and course agree with Monte Carlo to a few percent.
-    """
-    g = polar_jacobian(problem, x)
-    variance = np.einsum("ij,jk,ik->i", g, np.asarray(covariance, dtype=float), g)
-    return {name: float(np.sqrt(max(v, 0.0))) for name, v in zip(PARAMETERS, variance)}
+    return scale * bound
 
 
 def crlb_std(problem: Problem, x, speed_fixed: bool = False, noise_std: float | None = None,

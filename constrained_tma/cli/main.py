@@ -1,5 +1,6 @@
 """The ``ctma`` command: scenarios, solvers, solve, sweep, figure, compare, reproduce, benchmark, hard-set
-(:mod:`constrained_tma.cli.benchmark`) and ``--version``.
+(:mod:`constrained_tma.cli.benchmark`), estimate and record (:mod:`constrained_tma.cli.estimate`) and
+``--version``.
 
 Bad input (an unknown scenario, solver or figure, a malformed scenario file, an unreachable
 Dask scheduler, an output that holds another set-up or is not a sweep table, an output path
@@ -38,6 +39,7 @@ from ..study import harness
 from ..study.outputs import OutputError, make_folder
 from . import options as cli_options
 from .benchmark import add_benchmark_commands
+from .estimate import add_estimate_commands
 from .inputs import (DEFAULT_SOLVER, QUICK_FREQUENCIES, QUICK_RUNS, default_out, executor_of, figure_out,
                      figures_module, run_sweep, scenario_of, solver_names, usable_solvers)
 from .options import (EXIT_USAGE, add_executor_arguments, add_option_argument, add_quick_argument, add_solver_argument,
@@ -274,6 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_reproduce_command(sub)
     add_benchmark_commands(sub)
+    add_estimate_commands(sub)
     parser.commands = list(sub.choices)  # for the one-line refusal of no command
     return parser
 

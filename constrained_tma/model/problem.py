@@ -34,6 +34,24 @@ def _positive(name: str, value) -> float:
     return value
 
 
+def _sigma(value, samples: int) -> tuple[float | np.ndarray, np.ndarray]:
+    """``(sigma, per delay)``: a scalar stays a float; (N,) (one std per sample, both delays) or
+    (N, 2) (one per delay) become a read-only (N, 2) array. The second is always (N, 2)."""
+    array = np.array(value, dtype=float)
+    if array.ndim == 0:
+        scalar = _positive("sigma", array)
+        full = np.full((samples, 2), scalar)
+        full.setflags(write=False)
+        return scalar, full
+    if array.shape == (samples,):
+        array = np.repeat(array[:, None], 2, axis=1)
+    full = _frozen_array("sigma", array, (samples, 2))
+    if not np.all(full > 0.0):
+        k = int(np.flatnonzero(np.any(full <= 0.0, axis=1))[0])
+        raise ValueError(f"Problem.sigma must be positive, got {full[k].tolist()!r} at sample {k}")
+    return full, full
+
+
 def check_speed_bounds(speed_min, speed_max=None) -> tuple[float, float] | None:
     """Validate speed bounds (L/s): ``None`` or ``0 <= S_min <= S_max < inf``."""
     if speed_min is None and speed_max is None:
@@ -77,7 +95,10 @@ class Problem:
     times : (N,) sample times in s, ``t_0 = 0``.
     delays : (N, 2) measured delays ``[tau_1, tau_2]`` in s.
     sensors : (N, 3, 2) *assumed* sensor positions in units of L.
-    sigma : weighting std of the delays in s (residuals are divided by it).
+    sigma : weighting std of the delays in s (residuals are divided by it): one number for
+        every delay, or per sample, (N,) for both delays of a sample or (N, 2) for each delay
+        (a recording's per-sample stds). A scalar stays a float; an array is kept as a read-only
+        (N, 2) array. :attr:`delay_sigma` is always the (N, 2) array.
     sound_speed : c in L/s.
     speed_bounds : ``None`` or ``(S_min, S_max)`` in L/s: a shorthand that adds (or replaces)
         ``Constraint(speed(), S_min, S_max)``; afterwards it reads the speed constraint's bounds.
@@ -93,7 +114,7 @@ class Problem:
     times: np.ndarray
     delays: np.ndarray
     sensors: np.ndarray
-    sigma: float
+    sigma: float | np.ndarray
     sound_speed: float
     speed_bounds: tuple[float, float] | None = None
     side: int = 1
@@ -109,7 +130,9 @@ class Problem:
         set_("times", times)
         set_("delays", _frozen_array("delays", self.delays, (n, 2)))
         set_("sensors", _frozen_array("sensors", self.sensors, (n, 3, 2)))
-        set_("sigma", _positive("sigma", self.sigma))
+        sigma, per_delay = _sigma(self.sigma, n)
+        set_("sigma", sigma)
+        set_("_delay_sigma", per_delay)
         set_("sound_speed", _positive("sound_speed", self.sound_speed))
         constraints = tuple(self.constraints)
         if not all(isinstance(c, Constraint) for c in constraints):
@@ -135,6 +158,16 @@ class Problem:
     def samples(self) -> int:
         """Number of samples N."""
         return self.times.size
+
+    @property
+    def delay_sigma(self) -> np.ndarray:
+        """The weighting std of every delay, (N, 2) in s: what :meth:`residuals` divides by."""
+        return self._delay_sigma
+
+    @property
+    def uniform_sigma(self) -> bool:
+        """True when ``sigma`` is one number for every delay (a float)."""
+        return isinstance(self.sigma, float)
 
     @property
     def bounds(self) -> tuple[Bound, ...]:
@@ -209,7 +242,8 @@ class Problem:
         return model_delays(self.sensors, self.contact_positions(x), self.sound_speed)
 
     def residuals(self, x) -> np.ndarray:
-        """Weighted residuals ``f = (tau_measured - tau_model(x)) / sigma``, eq. (4.3).
+        """Weighted residuals ``f = (tau_measured - tau_model(x)) / sigma``, eq. (4.3), each delay
+        over its own std (:attr:`delay_sigma`).
 
         Ordered ``[tau_1(t_0), tau_2(t_0), tau_1(t_1), ...]``, shape (2N,). Computed by the
         compiled kernel of :mod:`constrained_tma.model.residuals`: ``(delays -

@@ -48,9 +48,10 @@ def sample_ranges(k, x, times, sensors):  # pragma: no cover - compiled
 
 @njit(inline="always", **JIT)
 def _delay_residuals(k, delays, d0, d1, d2, c, sigma):  # pragma: no cover - compiled
-    """Sample k's two residuals ``(tau - tau_model) / sigma``, as ``measurement.delays`` and the
-    array expressions compute them: the one formula of every residual evaluation."""
-    return (delays[k, 0] - (d1 - d0) / c) / sigma, (delays[k, 1] - (d2 - d1) / c) / sigma
+    """Sample k's two residuals ``(tau - tau_model) / sigma`` (sigma (N, 2): each delay's own
+    std), as ``measurement.delays`` and the array expressions compute them: the one formula of
+    every residual evaluation."""
+    return (delays[k, 0] - (d1 - d0) / c) / sigma[k, 0], (delays[k, 1] - (d2 - d1) / c) / sigma[k, 1]
 
 
 @njit(**JIT)
@@ -65,18 +66,18 @@ def fill_residuals(x, times, delays, sensors, c, sigma, f):  # pragma: no cover 
 def fill_residuals_and_jacobian(x, times, delays, sensors, c, sigma, fj):  # pragma: no cover - compiled
     """The residuals and their Jacobian into fj (2N, 5): row r is ``[J_r | f_r]``, the layout the
     Gauss-Newton loop factors. The residuals are :func:`fill_residuals`' bit for bit; the
-    Jacobian's ``(rho_j - rho_{j+1}) / (c sigma)`` is computed with three divisions per sample
-    (the reciprocals of the ranges and of ``c sigma``) instead of fourteen: the array
-    expressions' numbers to round-off."""
-    inv_w = 1.0 / (c * sigma)
+    Jacobian's ``(rho_j - rho_{j+1}) / (c sigma)`` is computed with five divisions per sample
+    (the reciprocals of the ranges and of each delay's ``c sigma``) instead of fourteen: the
+    array expressions' numbers to round-off."""
     for k in range(times.shape[0]):
         t = times[k]
         dx0, dy0, dx1, dy1, dx2, dy2, d0, d1, d2 = sample_ranges(k, x, times, sensors)
         i0, i1, i2 = 1.0 / d0, 1.0 / d1, 1.0 / d2    # rho = offset / range: unit vectors toward the contact
+        w0, w1 = 1.0 / (c * sigma[k, 0]), 1.0 / (c * sigma[k, 1])
         r = 2 * k
-        a, b = (dx0 * i0 - dx1 * i1) * inv_w, (dy0 * i0 - dy1 * i1) * inv_w
+        a, b = (dx0 * i0 - dx1 * i1) * w0, (dy0 * i0 - dy1 * i1) * w0
         fj[r, 0], fj[r, 1], fj[r, 2], fj[r, 3] = a, b, a * t, b * t
-        a, b = (dx1 * i1 - dx2 * i2) * inv_w, (dy1 * i1 - dy2 * i2) * inv_w
+        a, b = (dx1 * i1 - dx2 * i2) * w1, (dy1 * i1 - dy2 * i2) * w1
         fj[r + 1, 0], fj[r + 1, 1], fj[r + 1, 2], fj[r + 1, 3] = a, b, a * t, b * t
         fj[r, 4], fj[r + 1, 4] = _delay_residuals(k, delays, d0, d1, d2, c, sigma)
 
@@ -92,7 +93,7 @@ def residuals(problem, x) -> np.ndarray:
     """``Problem.residuals`` (2N,)."""
     f = np.empty(2 * problem.times.size)
     fill_residuals(_state(x), problem.times, problem.delays, problem.sensors, problem.sound_speed,
-                   problem.sigma, f)
+                   problem.delay_sigma, f)
     return f
 
 
@@ -100,7 +101,7 @@ def residuals_and_jacobian(problem, x) -> tuple[np.ndarray, np.ndarray]:
     """``Problem.residuals_and_jacobian``: (2N,) and (2N, 4), from :func:`fill_residuals_and_jacobian`."""
     fj = np.empty((2 * problem.times.size, 5))
     fill_residuals_and_jacobian(_state(x), problem.times, problem.delays, problem.sensors, problem.sound_speed,
-                                problem.sigma, fj)
+                                problem.delay_sigma, fj)
     return np.ascontiguousarray(fj[:, 4]), np.ascontiguousarray(fj[:, :4])
 
 
@@ -109,9 +110,10 @@ def warm_up() -> None:
     writable ones), or load them from numba's cache: see ``gauss_newton_batch.warm_up``."""
     samples = 3
     times, delays, sensors = np.arange(samples, dtype=float), np.zeros((samples, 2)), np.zeros((samples, 3, 2))
+    sigma = np.ones((samples, 2))
     sensors[..., 0] = [-1.0, 0.0, 1.0]
-    for a in (times, delays, sensors):
+    for a in (times, delays, sensors, sigma):
         a.setflags(write=False)
     x = np.array([5.0, 5.0, 0.1, 0.1])
-    fill_residuals(x, times, delays, sensors, 1.0, 1.0, np.empty(2 * samples))
-    fill_residuals_and_jacobian(x, times, delays, sensors, 1.0, 1.0, np.empty((2 * samples, 5)))
+    fill_residuals(x, times, delays, sensors, 1.0, sigma, np.empty(2 * samples))
+    fill_residuals_and_jacobian(x, times, delays, sensors, 1.0, sigma, np.empty((2 * samples, 5)))

@@ -9,6 +9,7 @@ from functools import cached_property
 import numpy as np
 
 from .certificate import Certificate, certify
+from .covariance import covariance, polar_std
 
 
 class Status(enum.Enum):
@@ -48,7 +49,11 @@ class Result:
     :mod:`constrained_tma.model.certificate`). ``kkt`` is the point's optimality certificate
     (:class:`~constrained_tma.model.certificate.Certificate`, the same formulas for every solver),
     computed from ``problem`` when first read (about 0.25 ms: a solve does not pay for it unless
-    it is asked); ``None`` where it cannot be judged.
+    it is asked); ``None`` where it cannot be judged. ``covariance`` and ``polar_std``: the
+    estimate's uncertainty (:mod:`constrained_tma.model.covariance`: the inverse Gauss-Newton
+    information at ``x`` on the tangent space of the active constraints, and the standard
+    deviations of range, bearing, speed and course at t = 0), computed when first read; they are
+    the covariance of the estimate when the Problem's sigma is the delays' noise std.
     """
 
     x: np.ndarray
@@ -69,6 +74,24 @@ class Result:
             return None
         own = self.extras.get("multipliers")
         return certify(self.problem, self.x, own, self.solver if own is not None else "least squares")
+
+    @cached_property
+    def covariance(self) -> np.ndarray | None:
+        """The estimate's covariance (4, 4) in L and L/s (:func:`~constrained_tma.model.covariance.covariance`);
+        NaN where the information is singular, ``None`` without a Problem."""
+        if self.problem is None:
+            return None
+        out = covariance(self.problem, self.x)
+        out.setflags(write=False)
+        return out
+
+    @cached_property
+    def polar_std(self) -> dict[str, float] | None:
+        """Standard deviations of range (L), bearing (deg), speed (L/s) and course (deg) at t = 0
+        from :attr:`covariance` (first order, :func:`~constrained_tma.model.covariance.polar_std`)."""
+        if self.problem is None:
+            return None
+        return polar_std(self.problem, self.x, self.covariance)
 
     @property
     def success(self) -> bool:

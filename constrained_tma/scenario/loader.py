@@ -12,7 +12,7 @@ from pathlib import Path
 from .scenario import Scenario
 from .schema import ScenarioError
 
-__all__ = ["builtin_scenarios", "load_scenario"]
+__all__ = ["builtin_scenarios", "load_scenario", "read_text"]
 
 
 def builtin_scenarios() -> list[str]:
@@ -27,6 +27,17 @@ def _kind(path: Path) -> str:
     kinds = ((stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
              (stat.S_ISSOCK, "a socket"))
     return next((name for test, name in kinds if test(mode)), "not a file")
+
+
+def read_text(path: Path, source: str, error: type[Exception], what: str, encoding: str = "utf-8") -> str:
+    """The text of the file ``path``, every failure one ``error`` naming ``source``: bytes that are
+    not UTF-8 (``what``: what the file should have been, for the message), or a failed read."""
+    try:
+        return path.read_bytes().decode(encoding)
+    except UnicodeDecodeError as exc:
+        raise error(f"{source}: not UTF-8 text (byte {exc.start}): {what}") from None
+    except OSError as exc:
+        raise error(f"{source}: cannot be read: {exc.strerror or exc}") from None
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -46,12 +57,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if not path.is_file():
             raise ScenarioError(f"{text_path}: no such scenario file")
         source = str(path)
-        try:
-            text = path.read_bytes().decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise ScenarioError(f"{source}: not UTF-8 text (byte {exc.start}): a scenario is a TOML file") from None
-        except OSError as exc:
-            raise ScenarioError(f"{source}: cannot be read: {exc.strerror or exc}") from None
+        text = read_text(path, source, ScenarioError, "a scenario is a TOML file")
     else:
         entry = resources.files("constrained_tma.scenarios") / f"{text_path}.toml"
         if not entry.is_file():

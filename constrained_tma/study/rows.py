@@ -5,7 +5,8 @@ Columns (DESIGN section 5 and ``docs/contract.md``): the task key, ``seed`` and 
 of the realization, the mode's constraints (:func:`describe_constraints`) and speed bounds,
 the outcome (``success``, ``status``, ``message``, counts, ``solve_time``, ``cost``,
 ``max_violation``, ``lambda``, ``qp_iterations``, ``kernel``: the implementation that ran,
-``Result.extras["kernel"]``), the estimate and the truth as states and
+``Result.extras["kernel"]``; ``kkt_*``, ``starts``, ``minima``; ``std_*``: the estimate's
+first-order standard deviations, :func:`uncertainty_columns`), the estimate and the truth as states and
 polar parameters, the signed errors on the contact's known side (range and bearing at t = 0,
 and at the last sample in ``*_end``) and the ``mirror`` flag.
 """
@@ -20,7 +21,8 @@ from ..metrics import PARAMETERS, is_mirror, known_side_state, polar_errors, pol
 from ..model.certificate import MEASURES
 from ..model.result import Result, Status
 
-__all__ = ["describe_constraints", "geometry_columns", "noise_level", "outcome_columns", "row", "turn"]
+__all__ = ["describe_constraints", "geometry_columns", "noise_level", "outcome_columns", "row", "turn",
+           "uncertainty_columns"]
 
 _NAN4 = np.full(4, np.nan)
 # Parameters that depend on the reference time; the table has them at t = 0 and at the end.
@@ -76,13 +78,23 @@ def _certificate_columns(result: Result | None) -> dict:
             "minima_costs": " ".join(f"{c:.10g}" for c in starts.get("costs", ()))}
 
 
+def uncertainty_columns(result: Result | None) -> dict:
+    """``std_range`` (L), ``std_bearing`` (deg), ``std_speed`` (L/s), ``std_course`` (deg): the
+    Result's first-order standard deviations at t = 0 (``Result.polar_std``, from the inverse
+    Gauss-Newton information on the active constraints' tangent space), at its x whatever its
+    status; NaN where nothing was solved or the information is singular."""
+    std = result.polar_std if result is not None else None
+    return {f"std_{p}": math.nan if std is None else std[p] for p in PARAMETERS}
+
+
 def outcome_columns(result: Result | None, message: str) -> dict:
     if result is None:  # refused or raised: nothing was solved
         return {"success": False, "status": Status.SOLVER_ERROR.name, "message": message,
                 "iterations": 0, "evaluations": 0, "solve_time": math.nan, "cost": math.nan,
                 "max_violation": math.nan, "lambda": math.nan, "qp_iterations": math.nan, "kernel": "",
-                **_certificate_columns(None)}
-    return {**_certificate_columns(result), "success": result.success, "status": result.status.name,
+                **_certificate_columns(None), **uncertainty_columns(None)}
+    return {**_certificate_columns(result), **uncertainty_columns(result), "success": result.success,
+            "status": result.status.name,
             "message": result.message, "iterations": result.iterations, "evaluations": result.evaluations,
             "solve_time": result.solve_time, "cost": result.cost, "max_violation": result.max_violation,
             "lambda": _scalar(result.extras.get("lambda")),

@@ -8,7 +8,7 @@ problem's Result does not depend on what it is stacked with: ``solve_batch`` equ
 bit for bit.
 
 A stack is held as arrays (:func:`pack`): times (B, N), delays (B, N, 2), the assumed sensors
-(B, N, 3, 2), c and sigma (B,); per constraint its kind, and (B, m, ...) stacks of
+(B, N, 3, 2), c (B,) and sigma (B, N, 2); per constraint its kind, and (B, m, ...) stacks of
 ``M`` (padded to 2 x 4 for ``linear``), ``c``, the angle's centre with its cosine and sine, the
 bounds and scale. Any other functional (kind ``user``: a user-written one, a kind without a
 compiled kernel, a subclass of ``BoundFunctional``) has no arrays: the loop calls back into its
@@ -62,7 +62,7 @@ def pack(problems, token: int = 0):
     """``(data, constraints)`` arrays of a stack (module docstring), as ``solve_stack`` reads them;
     ``token``: where the loop finds the user-written functionals (``user_functionals``)."""
     size, m = len(problems), len(problems[0].bounds)
-    sigma = np.array([p.sigma for p in problems], dtype=float)
+    sigma = np.stack([p.delay_sigma for p in problems])
     sound_speed = np.array([p.sound_speed for p in problems], dtype=float)
     data = (np.stack([p.times for p in problems]), np.stack([p.delays for p in problems]),
             np.stack([p.sensors for p in problems]), sound_speed, sigma)
@@ -125,7 +125,7 @@ def warm_up(options) -> None:
     sensors = np.zeros((1, samples, 3, 2))
     sensors[..., 0] = [-1.0, 0.0, 1.0]
     data = (np.arange(samples, dtype=float)[None, :], np.zeros((1, samples, 2)), sensors,
-            np.ones(1), np.ones(1))
+            np.ones(1), np.ones((1, samples, 2)))
     matrix = np.zeros((1, m, 2, 4))
     matrix[0, 0, 0, 2] = matrix[0, 0, 1, 3] = 1.0      # speed
     lower = upper = np.ones((1, m))

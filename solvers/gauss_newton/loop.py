@@ -314,7 +314,7 @@ def _solve_all(x0, data, cons, opts, out_x, counts, lam, lam0, values, f, path):
 def solve_stack(x0, data, cons, options, interpreted: bool = False):
     """Solve every problem of a stack from its start (x0: (B, 4)) with the gauss-newton
     ``options``; ``interpreted``: the loop run by Python (``kernel="python"``). ``data``: times
-    (B, N), delays (B, N, 2), the assumed sensors (B, N, 3, 2), c, sigma (B,); ``cons``:
+    (B, N), delays (B, N, 2), the assumed sensors (B, N, 3, 2), c (B,), sigma (B, N, 2); ``cons``:
     kinds (m,) (indices into ``kernels.KINDS``), M (B, m, 2, 4), c (B, m, 2),
     centre, its cosine and sine, lower, upper, scale (B, m), equality flags (B, m) and the token
     of the user-written functionals (0: none). Returns x (B, 4), counts (B, :data:`COUNTS`),

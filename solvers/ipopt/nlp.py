@@ -156,13 +156,13 @@ def column_scale(problem) -> np.ndarray:
 def parameters(problem) -> np.ndarray:
     """The parameter vector ``p`` of one Problem, in the layout :func:`_build` expects.
 
-    ``[delays (N*2, row-major), sensors (N*3*2, row-major), t / T_w (N), sigma, c]`` followed
-    by one block per bound (:func:`~constrained_tma.solvers.bound_forms.block`).
+    ``[delays (N*2, row-major), sensors (N*3*2, row-major), t / T_w (N), sigma (N*2, row-major:
+    each delay's std), c]`` followed by one block per bound (:func:`~constrained_tma.solvers.bound_forms.block`).
     """
     scale = column_scale(problem)
     blocks = [forms.block(b, f, scale, scale[2]) for b, f in zip(problem.bounds, structure(problem))]
     return np.concatenate([problem.delays.ravel(), problem.sensors.ravel(), problem.times / scale[2],
-                           [problem.sigma, problem.sound_speed], *blocks])
+                           problem.delay_sigma.ravel(), [problem.sound_speed], *blocks])
 
 
 def row_limits(problem) -> tuple[np.ndarray, np.ndarray]:
@@ -181,18 +181,19 @@ def _residuals(z, p, samples: int):
     delays = ca.reshape(p[: 2 * n], 2, n).T               # (N, 2); casadi reshapes column-major
     sensors = ca.reshape(p[2 * n: 8 * n], 6, n).T          # (N, 6): [a1x, a1y, a2x, a2y, a3x, a3y]
     times = p[8 * n: 9 * n]
-    sigma, sound_speed = p[9 * n], p[9 * n + 1]
+    sigma = ca.reshape(p[9 * n: 11 * n], 2, n).T           # (N, 2)
+    sound_speed = p[11 * n]
     rx = z[0] + times * z[2]
     ry = z[1] + times * z[3]
     dist = [ca.sqrt((rx - sensors[:, 2 * i]) ** 2 + (ry - sensors[:, 2 * i + 1]) ** 2) for i in range(3)]
-    f1 = (delays[:, 0] - (dist[1] - dist[0]) / sound_speed) / sigma
-    f2 = (delays[:, 1] - (dist[2] - dist[1]) / sound_speed) / sigma
+    f1 = (delays[:, 0] - (dist[1] - dist[0]) / sound_speed) / sigma[:, 0]
+    f2 = (delays[:, 1] - (dist[2] - dist[1]) / sound_speed) / sigma[:, 1]
     return ca.vec(ca.horzcat(f1, f2).T)                    # interleave: [f1(t0), f2(t0), f1(t1), ...]
 
 
 def _rows(z, p, samples: int, shape: tuple) -> list:
     """Symbolic rows of every bound, from its block of p (its form's ``values``, on CasADi symbols)."""
-    out, at = [], 9 * samples + 2
+    out, at = [], 11 * samples + 1
     for form in shape:
         data = p[at: at + forms.block_size(form)]
         at += forms.block_size(form)
@@ -208,7 +209,7 @@ def _rows(z, p, samples: int, shape: tuple) -> list:
 def _build(samples: int, shape: tuple, hessian: str, tol: float, max_iterations: int,
            floor: bool, phase_one: bool, record: bool) -> ca.Function:
     z = ca.SX.sym("z", 4)
-    p = ca.SX.sym("p", 9 * samples + 2 + sum(forms.block_size(f) for f in shape))
+    p = ca.SX.sym("p", 11 * samples + 1 + sum(forms.block_size(f) for f in shape))
     f = _residuals(z, p, samples)
     nlp = {"x": z, "p": p, "f": ca.sumsqr(f)}
     rows = _rows(z, p, samples, shape)
