@@ -15,6 +15,7 @@ import math
 import numpy as np
 import pandas as pd
 import pytest
+from threadpoolctl import threadpool_limits
 
 import constrained_tma as ctma
 from constrained_tma.cli.main import main
@@ -253,7 +254,8 @@ def test_curves_end_at_the_result_and_their_times_grow(tma):
     for (problem_id, solver), block in frame.groupby(["problem", "solver"]):
         spec = next(p for p in small.problems if p.id == problem_id)
         problem, _ = small.realize(spec)
-        result = ctma.solve(problem, solver)
+        with threadpool_limits(1):      # as every executor runs its tasks (constrained_tma.study.executors)
+            result = ctma.solve(problem, solver)
         assert block["iteration"].tolist() == list(range(len(block)))
         assert np.all(np.diff(block["time"].to_numpy()) >= 0.0)
         assert block["cost"].iloc[-1] == pytest.approx(result.cost, rel=1e-12)

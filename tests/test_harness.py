@@ -119,6 +119,20 @@ def test_serial_pool_and_dask_give_identical_tables():
         pd.testing.assert_frame_equal(without_time(table), expected, check_exact=True)
 
 
+def _blas_threads(_):
+    from threadpoolctl import threadpool_info
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
+@needs_two
+def test_pool_processes_run_their_blas_on_one_thread():
+    """The parallelism is the processes' (constrained_tma.study.executors): each worker's BLAS
+    is held to one thread, so that its spinning threads do not take the other workers' cores."""
+    with ProcessExecutor(2) as pool:
+        counts = list(pool.map_unordered(_blas_threads, range(4)))
+    assert all(counts) and all(n == 1 for threads in counts for n in threads), counts
+
+
 def test_unreachable_dask_scheduler_is_a_clear_error(closed_port):
     pytest.importorskip("distributed", reason="the Dask executor needs the [dask] extra: pip install 'constrained-tma[dask]'")
     from constrained_tma.study.executors import ExecutorError

@@ -222,7 +222,16 @@ def test_tiny_wrong_prior_sweep_gives_the_table_and_section(wrong_table):
     eq = prior[(prior["kind"] == "equality") & (prior["factor"] == 1.0)]
     assert (eq["ratio_speed"] < 1e-6).all()      # the right equality prior holds the speed exactly
     loose = prior[(prior["mode"] == "S<=5")]
-    assert loose["ratio_range"].to_numpy() == pytest.approx(1.0)      # never active
+    assert len(loose)
+    # Never active: the same minimum as unconstrained, to the solver's stopping tolerance (so the
+    # ratio of |range error| is 1 to that tolerance over the error). gauss-newton stops within a
+    # cost excess of about rtol * PI of the minimum, so two stops are within 2 sqrt(rtol * PI)
+    # standard deviations (the rows' std_range) of each other, with or without the inactive bound.
+    rows = wrong_table[wrong_table["solver"] == "gauss-newton"].set_index(["frequency", "amplitude", "run", "mode"])
+    free, bounded = rows.xs("unconstrained", level="mode"), rows.xs("S<=5", level="mode")
+    rtol = ctma.solvers.get_solver("gauss-newton").defaults["rtol"]
+    allowed = 2.0 * np.sqrt(rtol * free["cost"]) * free["std_range"]
+    assert (np.abs(bounded["err_range"] - free["err_range"]) <= allowed).all()
     section = wrong_prior_section(wrong_table)
     assert section[0] == "### A wrong speed prior"
     assert any(line.startswith("With gauss-newton, an equality prior") for line in section)

@@ -5,6 +5,17 @@ order; the sweep engine writes each result as it arrives, so the order never rea
 table. Workers are long-lived (the pool's processes, Dask's workers) and reused across
 batches and across sweeps run through one executor, so each worker builds its solvers once
 (the solver registry keeps one instance per process, e.g. one IPOPT build).
+
+Every task runs its BLAS (OpenBLAS, through NumPy and SciPy) on one thread
+(``threadpoolctl.threadpool_limits(1)``: in a pool process and a Dask worker process for good,
+in this process while the serial executor or an in-process Dask cluster runs): the parallelism
+is the processes', and every executor computes the same numbers (multi-threaded BLAS sums in
+another order, and a borderline solve can then end otherwise). A BLAS call of any
+size, even a 200 x 4 product, otherwise wakes the library's thread team, whose threads then spin
+on the other cores: with 2 workers on 2 cores the small algebra of every row (a Result's
+certificate and covariance) took CPU from the other worker's solves, and the ``crlb`` sweep of
+ipopt, gauss-newton and sqp-soc took 29.6 s against 9.7 s with one BLAS thread per worker
+(``ctma sweep crlb --solver ipopt,gauss-newton,sqp-soc``, issue 25, measured once each).
 """
 
 from __future__ import annotations
@@ -15,6 +26,8 @@ import signal
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
+
+from threadpoolctl import threadpool_limits
 
 __all__ = ["DaskExecutor", "Executor", "ExecutorError", "ProcessExecutor", "SerialExecutor", "drive", "make_executor"]
 
@@ -68,8 +81,9 @@ class SerialExecutor(Executor):
     """In this process, in order."""
 
     def map_unordered(self, fn, items):
-        for item in items:
-            yield fn(item)
+        with threadpool_limits(1):      # one BLAS thread, as in a pool process (module docstring)
+            for item in items:
+                yield fn(item)
 
     def describe(self) -> str:
         return "in-process"
@@ -90,6 +104,7 @@ def _init_worker(parent: int) -> None:
     watches its parent and exits once it has been reparented.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threadpool_limits(1)        # one BLAS thread per process (module docstring)
     threading.Thread(target=_watch_parent, args=(parent,), daemon=True, name="watch-parent").start()
 
 
@@ -162,6 +177,17 @@ class ProcessExecutor(Executor):
             self._pool = None
 
 
+class _OneBlasThread:
+    """``fn`` run with one BLAS thread in the process that runs it (a Dask worker), for good."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, item):
+        threadpool_limits(1)
+        return self.fn(item)
+
+
 class DaskExecutor(Executor):
     """Dask distributed: ``address`` of a running scheduler, or ``"local"`` for a LocalCluster.
 
@@ -179,6 +205,7 @@ class DaskExecutor(Executor):
                               'installed: pip install "constrained-tma[dask]"') from None
         self.address = address
         self._cluster = None
+        self._processes = processes
         if address == "local":
             self._cluster = LocalCluster(n_workers=_worker_count(workers), threads_per_worker=1, processes=processes,
                                          dashboard_address=None, silence_logs=logging.ERROR)
@@ -195,13 +222,19 @@ class DaskExecutor(Executor):
     def map_unordered(self, fn, items):
         from distributed import as_completed
 
-        # pure=False: every batch is a fresh task, never deduplicated by argument hashing.
-        futures = self._client.map(fn, list(items), pure=False)
+        # pure=False: every batch is a fresh task, never deduplicated by argument hashing. One BLAS
+        # thread (module docstring): set in each worker process by the task, or here for the
+        # duration when the workers are threads of this process.
+        in_process = self._cluster is not None and not self._processes
+        futures = self._client.map(fn if in_process else _OneBlasThread(fn), list(items), pure=False)
+        limits = threadpool_limits(1) if in_process else None
         try:
             for future in as_completed(futures):
                 yield future.result()
         finally:
             self._client.cancel(futures)
+            if limits is not None:
+                limits.restore_original_limits()
 
     def describe(self) -> str:
         where = "LocalCluster" if self._cluster is not None else self.address
