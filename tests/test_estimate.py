@@ -363,3 +363,6 @@ def test_an_interrupted_estimate_keeps_its_rows(tmp_path, monkeypatch, capsys):
     out = tmp_path / "out"
     assert main(["estimate", "--example", "--window", "600", "--step", "300", "--out", str(out), "--quiet"]) == 130
     assert len(pd.read_csv(out / "estimates.partial.csv")) == 2
+    monkeypatch.setattr(estimate_module, "estimate_window", real)
+    assert main(["estimate", "--example", "--window", "600", "--step", "300", "--out", str(out), "--quiet"]) == 0
+    assert not (out / "estimates.partial.csv").exists() and len(pd.read_csv(out / "estimates.csv")) == 5

@@ -95,6 +95,7 @@ def cmd_estimate(args) -> int:
               "(sigma_s), and the chi-square test is not made")
     table.to_csv(out / "estimates.csv", index=False)
     write_table(table, out / "estimates.parquet", {"recording": recording.source, "table": "estimates-1"})
+    (out / "estimates.partial.csv").unlink(missing_ok=True)     # an interrupted run's rows, now superseded
     figure = _figure(table, recording, out, len(chosen))
     print(_summary(table))
     for note in estimate_notes(recording, table):
