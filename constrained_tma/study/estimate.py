@@ -181,15 +181,23 @@ def _consistency(problem, result, estimated: bool, sigma0: float) -> tuple[dict,
             "consistent": None if not math.isfinite(result.cost) else not bool(test.rejected)}, 1.0
 
 
+def _in_units(named: dict, spacing: float) -> dict:
+    """Polar values (range L, bearing deg, speed L/s, course deg) in metres, deg, m/s, deg, as
+    columns ``name.format(parameter, unit)`` for each ``name: values`` of ``named``, parameter by
+    parameter."""
+    out = {}
+    for p in PARAMETERS:
+        unit, length = _UNITS[p]
+        for name, values in named.items():
+            out[name.format(p, unit)] = values[p] * spacing if length else values[p]
+    return out
+
+
 def _state_columns(problem, x, covariance, at: float, origin, spacing: float) -> dict:
     """Estimate at time ``at`` of the window: polar values and stds in L and metres, position and
     velocity in the recording frame (m, m/s), the position covariance (m^2)."""
     polar, std = polar_state(x, problem, at), polar_std(problem, x, covariance, at)
-    out = {}
-    for p in PARAMETERS:
-        unit, length = _UNITS[p]
-        out[f"{p}_{unit}"] = polar[p] * spacing if length else polar[p]
-        out[f"{p}_std_{unit}"] = std[p] * spacing if length else std[p]
+    out = _in_units({"{}_{}": polar, "{}_std_{}": std}, spacing)
     out["range_L"], out["range_std_L"] = polar["range"], std["range"]
     out["speed_Lps"], out["speed_std_Lps"] = polar["speed"], std["speed"]
     position = (np.asarray(origin) + x[:2] + at * x[2:]) * spacing
@@ -207,11 +215,7 @@ def _truth_columns(recording, window, problem, x, at: float) -> dict:
     spacing, origin = recording.spacing_m, recording.origin(window.index)
     true, est = polar_state(truth, problem, at), polar_state(x, problem, at)
     err = polar_errors(est, true)
-    out = {}
-    for p in PARAMETERS:
-        unit, length = _UNITS[p]
-        out[f"true_{p}_{unit}"] = true[p] * spacing if length else true[p]
-        out[f"err_{p}_{unit}"] = err[p] * spacing if length else err[p]
+    out = _in_units({"true_{}_{}": true, "err_{}_{}": err}, spacing)
     position = (origin + truth[:2] + at * truth[2:]) * spacing
     out.update(true_east_m=position[0], true_north_m=position[1])
     return out
