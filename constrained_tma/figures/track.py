@@ -36,6 +36,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Ellipse
 from scipy.stats import chi2
 
+from ..model.geometry import wrap_deg
 from .common import DPI, FIGSIZE, MODE_COLORS, SOLVER_STYLES, plain, wrapped
 
 __all__ = ["BAND_Z", "ELLIPSE_LEVEL", "ELLIPSE_SCALE", "KM_EXTENT_M", "MINUTES_SPAN_S", "QUANTITIES", "REQUIRED",
@@ -125,10 +126,6 @@ def _extent(*arrays) -> float:
     return float(np.max(points.max(axis=0) - points.min(axis=0))) if len(points) else 0.0
 
 
-def _wrap(deg):
-    return (np.asarray(deg, dtype=float) + 180.0) % 360.0 - 180.0
-
-
 def unwrapped(values: list) -> list:
     """Angle arrays (deg) as drawn: each value within 180 deg of the median of all of them (the
     median taken about their circular mean, so 359 and 1 are 2 deg apart, drawn -1 and 1); NaN
@@ -140,8 +137,8 @@ def unwrapped(values: list) -> list:
         return arrays
     rad = np.radians(finite)
     mean = float(np.degrees(np.arctan2(np.sin(rad).mean(), np.cos(rad).mean())))
-    center = round(float(np.median(_wrap(finite - mean))) + mean, 6) % 360.0
-    return [None if a is None else center + _wrap(a - center) for a in arrays]
+    center = round(float(np.median(wrap_deg(finite - mean))) + mean, 6) % 360.0
+    return [None if a is None else center + wrap_deg(a - center) for a in arrays]
 
 
 def _style(i: int) -> tuple[str, object, str]:

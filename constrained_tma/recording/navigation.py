@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.geometry import N_SENSORS, bearing_deg, unit
+from ..model.geometry import N_SENSORS, bearing_deg, unit, wrap_deg
 from .tables import Table, increasing
 from .units import (ANGLE_UNITS, HEADING_MISMATCH_DEG, MAX_SPEED_MPS, MIN_TOW_SPEED_MPS, POSITION_UNITS, SPEED_UNITS,
                     TIME_UNITS, RecordingError, factor, rows_text)
@@ -211,7 +211,7 @@ def plausibility_notes(navigation: Navigation, delay_times, spacing_m: float, tr
     moving = inside & (speed >= MIN_TOW_SPEED_MPS)
     if navigation.given_heading and moving.any():
         course = bearing_deg(velocity[moving])
-        off = float(np.median(np.abs((navigation.headings[moving] - course + 180.0) % 360.0 - 180.0)))
+        off = float(np.median(np.abs(wrap_deg(navigation.headings[moving] - course))))
         if off > HEADING_MISMATCH_DEG:
             notes.append(f"the heading column is a median {off:.3g} deg off the course over ground: check "
                          "navigation.angle_unit and that headings are clockwise from north")
